@@ -1,0 +1,51 @@
+"""The ``workbench`` command line: thin entry points over the package.
+
+Each sub-command lives in its own module here with a ``register(subparsers)``
+function that adds its parser and sets ``func`` (a callable taking the parsed
+arguments and returning an exit code). Any :class:`WorkbenchError` becomes one
+line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from ..errors import WorkbenchError
+
+# sub-command modules, in the order they appear in --help
+COMMANDS = ["sim", "lidar", "params", "demo", "bench"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="workbench",
+        description="Tune a camera + LiDAR obstacle pipeline on recorded data.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name in COMMANDS:
+        try:
+            module = importlib.import_module(f"{__name__}.{name}")
+        except ModuleNotFoundError as exc:  # a command whose module is not there yet
+            if exc.name != f"{__name__}.{name}":
+                raise
+            continue
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except WorkbenchError as exc:
+        print(f"workbench {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,57 @@
+"""Shared fixtures: real data from ../shared/data and Debian's pcl-tools.
+
+When ``CI=true`` a missing shared file or a missing pcl-tools binary fails the
+test; elsewhere the test is skipped with a message naming what is missing.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from workbench.io.shared import shared_data_dir
+
+IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
+
+
+def _missing(what: str) -> None:
+    if IN_CI:
+        pytest.fail(f"{what} (required when CI=true)")
+    pytest.skip(what)
+
+
+@pytest.fixture
+def shared_file():
+    """Return a function ``shared_file("pcl/bun0.pcd") -> Path`` that skips/fails when missing."""
+
+    def get(relpath: str) -> Path:
+        path = shared_data_dir() / relpath
+        if not path.exists():
+            _missing(f"shared data file missing: {path}")
+        return path
+
+    return get
+
+
+@pytest.fixture
+def pcl_tool():
+    """Return a function that runs a pcl-tools binary: ``pcl_tool("pcl_voxel_grid", *args)``.
+
+    It returns the CompletedProcess (stdout and stderr as text) and raises when the
+    tool exits non-zero.
+    """
+
+    def run(name: str, *args: str) -> subprocess.CompletedProcess:
+        exe = shutil.which(name)
+        if exe is None:
+            _missing(f"pcl-tools binary {name} not installed (apt-get install pcl-tools)")
+        proc = subprocess.run([exe, *map(str, args)], capture_output=True, text=True, timeout=600)
+        if proc.returncode != 0:
+            raise AssertionError(f"{name} failed ({proc.returncode}): {proc.stdout}\n{proc.stderr}")
+        return proc
+
+    return run
