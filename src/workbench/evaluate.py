@@ -148,3 +148,129 @@ def summarize(frames: Sequence[FrameEval]) -> dict[str, float]:
         "f1": f1,
         "mean_iou": float(np.mean(ious)) if ious else 0.0,
     }
+
+
+# --- the chain over a recording -------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ChainFrame:
+    """The LiDAR chain's result on one recorded frame, scored against its ground truth."""
+
+    index: int
+    stages: dict[str, int]
+    ms: dict[str, float]
+    boxes: list[Box3D]
+    gt: list[Box3D]
+    eval: FrameEval
+
+
+def ignore_mask(gt_points: Sequence[int] | None, min_gt_points: int) -> list[bool] | None:
+    """Ground-truth objects to ignore: those hit by fewer than ``min_gt_points`` rays."""
+    if gt_points is None:
+        return None
+    return [int(n) < min_gt_points for n in gt_points]
+
+
+def evaluate_chain(
+    recording,
+    pre,
+    clu,
+    frames: Sequence[int] | None = None,
+    iou_threshold: float = 0.3,
+    min_gt_points: int = 10,
+    progress: bool = False,
+) -> tuple[list[ChainFrame], dict]:
+    """Run the deployed LiDAR chain on recorded frames and score it.
+
+    Parameters
+    ----------
+    recording : workbench.io.recording.Recording
+        Frames with ground truth.
+    pre, clu : PclPreprocessingParams, ClusteringParams
+        The node parameters.
+    frames : sequence of int, optional
+        Frame indices (default: all).
+    iou_threshold : float
+        BEV IoU for a match.
+    min_gt_points : int
+        Objects hit by fewer raw points are ignored (neither found nor missed).
+
+    Returns
+    -------
+    frames : list of ChainFrame
+    summary : dict
+        :func:`summarize` figures plus ``frames`` and ``ms`` (median per stage).
+    """
+    from tqdm.auto import tqdm
+
+    from .pipeline import run_lidar_chain
+
+    idx = list(range(len(recording))) if frames is None else list(frames)
+    out = []
+    for i in tqdm(idx, desc="lidar chain", disable=not progress, unit="frame"):
+        res = run_lidar_chain(recording.cloud(i), pre, clu)
+        gt = recording.ground_truth(i)
+        ev = evaluate_frame(
+            res.boxes, gt, iou_threshold,
+            ignore_mask(recording.gt_points(i), min_gt_points),
+        )
+        out.append(ChainFrame(i, dict(res.stages), dict(res.ms), list(res.boxes), gt, ev))
+    summary = summarize([f.eval for f in out])
+    summary["frames"] = len(out)
+    keys = dict.fromkeys(k for f in out for k in f.ms)  # stage order, first seen first
+    summary["ms"] = {k: float(np.median([f.ms[k] for f in out if k in f.ms])) for k in keys}
+    stage_keys = dict.fromkeys(k for f in out for k in f.stages)
+    summary["points"] = {
+        k: float(np.median([f.stages[k] for f in out if k in f.stages])) for k in stage_keys
+    }
+    return out, summary
+
+
+def sweep_clustering(
+    clouds: Sequence,
+    gts: Sequence[Sequence[Box3D]],
+    clu,
+    key: str,
+    values: Sequence,
+    iou_threshold: float = 0.3,
+    ignores: Sequence[Sequence[bool] | None] | None = None,
+    repeat: int = 3,
+    progress: bool = False,
+) -> dict[str, list[float]]:
+    """Sweep one clustering parameter over preprocessed frames.
+
+    For each value, cluster and fit boxes on every cloud, and report the F1, the mean
+    BEV IoU of matches and the median box-fitting time per frame (ms, the best of
+    ``repeat`` runs per frame, so that a sweep is not dominated by noise).
+
+    Returns
+    -------
+    dict
+        ``{"value": [...], "f1": [...], "mean_iou": [...], "boxes_ms": [...], "cluster_ms": [...]}``
+    """
+    from dataclasses import replace
+
+    from tqdm.auto import tqdm
+
+    from .pipeline import cluster_and_fit
+
+    out: dict[str, list[float]] = {
+        "value": [], "f1": [], "mean_iou": [], "boxes_ms": [], "cluster_ms": []
+    }
+    ignores = ignores if ignores is not None else [None] * len(clouds)
+    for v in tqdm(values, desc=f"sweep {key}", disable=not progress):
+        params = replace(clu, **{key: v})
+        evals, box_ms, clu_ms = [], [], []
+        for cloud, gt, ign in zip(clouds, gts, ignores, strict=True):
+            runs = [cluster_and_fit(cloud, params) for _ in range(max(repeat, 1))]
+            box_ms.append(min(r.ms["boxes"] for r in runs))
+            clu_ms.append(min(r.ms["cluster"] for r in runs))
+            evals.append(evaluate_frame(runs[0].boxes, gt, iou_threshold, ign))
+        s = summarize(evals)
+        out["value"].append(v)
+        out["f1"].append(s["f1"])
+        out["mean_iou"].append(s["mean_iou"])
+        out["boxes_ms"].append(float(np.median(box_ms)))
+        out["cluster_ms"].append(float(np.median(clu_ms)))
+    return out

@@ -123,3 +123,18 @@ def plot_sweep(
         handles, labels = handles + h2, labels + l2
     ax.legend(handles, labels, loc="lower right", fontsize=8)
     return ax
+
+
+def plot_stages(clouds: dict, max_points: int = 20000, extent=None):
+    """One bird's-eye panel per preprocessing stage (``PreprocessResult.clouds``).
+
+    Returns the matplotlib Figure; each panel's title gives the stage and its point count.
+    """
+    names = list(clouds)
+    fig, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 4), squeeze=False)
+    for ax, name in zip(axes[0], names, strict=True):
+        pts = np.asarray(clouds[name].points)
+        plot_bev(pts, ax=ax, title=f"{name}: {len(pts)} points", max_points=max_points,
+                 extent=extent)
+    fig.tight_layout()
+    return fig
