@@ -33,8 +33,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import secrets
-import stat
 import struct
 from dataclasses import dataclass
 from typing import BinaryIO
@@ -44,6 +42,7 @@ import numpy as np
 
 from ..errors import PCDError
 from ..types import Cloud
+from .atomic import atomic_write_bytes
 
 __all__ = ["ENCODINGS", "PCDHeader", "read_pcd", "read_pcd_header", "write_pcd"]
 
@@ -771,24 +770,8 @@ def _ascii_rows(arrays: list[np.ndarray], n: int) -> bytes:
 
 
 def _atomic_write(path: str | os.PathLike, payload: bytes) -> None:
-    target = os.path.abspath(os.fspath(path))
-    folder, base = os.path.split(target)
-    tmp = os.path.join(folder, f".{base}.{secrets.token_hex(4)}.tmp")
     try:
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        atomic_write_bytes(path, payload)
     except OSError as exc:
+        folder = os.path.dirname(os.path.abspath(os.fspath(path)))
         raise PCDError(path, f"cannot write in {folder}: {exc.strerror or exc}") from exc
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(payload)
-            f.flush()
-            os.fsync(f.fileno())
-        with contextlib.suppress(OSError):  # keep the permissions of a file we replace
-            os.chmod(tmp, stat.S_IMODE(os.stat(target).st_mode))
-        os.replace(tmp, target)
-    except BaseException as exc:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        if isinstance(exc, OSError):
-            raise PCDError(path, f"cannot write: {exc.strerror or exc}") from exc
-        raise
