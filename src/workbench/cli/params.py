@@ -1,0 +1,125 @@
+"""``workbench params check|set|diff``: validate, edit and compare ROS 2 params files.
+
+Exit codes follow ``diff``: 0 when valid / identical, 1 when there are errors /
+differences, 2 when a file cannot be read (the CLI shell turns the
+:class:`~workbench.errors.WorkbenchError` into one stderr line).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from ..errors import ParamsError
+from ..params.rosyaml import ParamsFile, Problem, parse_ros_value, read_params_bytes, show_value
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``params`` command and its ``check``, ``set`` and ``diff`` actions."""
+    p = subparsers.add_parser(
+        "params",
+        help="check, set and diff ROS 2 params files (edits keep the file byte for byte)",
+        description="Check, edit and compare ROS 2 params files in the deployed layout.",
+    )
+    actions = p.add_subparsers(dest="action", required=True)
+
+    c = actions.add_parser("check", help="validate the tuned nodes against their schemas",
+                           description="Exit 0 when valid (warnings are printed), 1 with "
+                           "the problems, 2 when the file cannot be read.")
+    c.add_argument("file", type=Path)
+    c.add_argument("--json", action="store_true",
+                   help="print a JSON list of {path, message, severity, line}")
+    c.set_defaults(func=run_check)
+
+    s = actions.add_parser(
+        "set", help="set values (only those value spans change)",
+        description="Set NODE.KEY=VALUE (VALUE as a YAML scalar or flow list, typed by ROS 2 "
+        "rules) in every namespace that has the node, or only --namespace. On any error "
+        "nothing is written.")
+    s.add_argument("file", type=Path)
+    s.add_argument("assignments", nargs="+", metavar="NODE.KEY=VALUE")
+    s.add_argument("--namespace", default=None, help="only this namespace (e.g. loki_1)")
+    s.add_argument("--out", type=Path, required=True, help="output file (may be FILE)")
+    s.set_defaults(func=run_set)
+
+    d = actions.add_parser("diff", help="changed/added/removed parameters of B against A",
+                           description="Print 'ns.node.key: old -> new'; exit 0 when the "
+                           "parameters are identical, 1 when they differ.")
+    d.add_argument("a", type=Path)
+    d.add_argument("b", type=Path)
+    d.set_defaults(func=run_diff)
+
+
+def _problems_of(path: Path) -> list[Problem]:
+    data = read_params_bytes(path)  # unreadable: WorkbenchError -> exit 2
+    try:
+        pf = ParamsFile.from_bytes(data, str(path))
+    except ParamsError as exc:
+        out = []
+        for msg in exc.problems:  # "<file>:<line>: <problem>"
+            where, _, rest = msg.partition(f"{path}:")[2].partition(": ")
+            line = int(where) if where.isdigit() else None
+            out.append(Problem(str(path), rest if line else msg, "error", line))
+        return out
+    return pf.check()
+
+
+def run_check(args: argparse.Namespace) -> int:
+    """``params check FILE [--json]``."""
+    problems = _problems_of(args.file)
+    if args.json:
+        print(json.dumps([p.to_dict() for p in problems], indent=2))
+    else:
+        for p in problems:
+            where = f"{p.path}:{p.line}: {p.message}" if p.path == str(args.file) else str(p)
+            print(f"{p.severity}: {where}")
+    return 1 if any(p.severity == "error" for p in problems) else 0
+
+
+def _parse_assignment(text: str) -> tuple[str, str, object]:
+    target, sep, value = text.partition("=")
+    node, dot, key = target.partition(".")
+    if not sep or not dot or not node or not key:
+        raise ParamsError(f"{text!r}: expected NODE.KEY=VALUE")
+    return node, key, parse_ros_value(value)
+
+
+def run_set(args: argparse.Namespace) -> int:
+    """``params set FILE NODE.KEY=VALUE... [--namespace NS] --out OUT``."""
+    pf = ParamsFile.load(args.file)
+    items, errors = [], []
+    for text in args.assignments:
+        try:
+            items.append(_parse_assignment(text))
+        except ParamsError as exc:
+            errors.extend(exc.problems)
+    if not errors:
+        try:
+            new = pf.set_many(items, args.namespace)
+        except ParamsError as exc:
+            errors.extend(exc.problems)
+    if errors:
+        for msg in errors:
+            print(f"error: {msg}", file=sys.stderr)
+        print(f"nothing written to {args.out}", file=sys.stderr)
+        return 1
+    touched = {f"{ns}.{node}.{key}" if ns else f"{node}.{key}"
+               for node, key, _ in items
+               for ns in ([args.namespace] if args.namespace is not None
+                          else new.namespaces_with(node))}
+    for p in new.check():
+        if p.severity == "warning" and p.path in touched:
+            print(f"warning: {p}", file=sys.stderr)
+    new.save(args.out)
+    return 0
+
+
+def run_diff(args: argparse.Namespace) -> int:
+    """``params diff A B``."""
+    a, b = ParamsFile.load(args.a), ParamsFile.load(args.b)
+    changes = a.diff(b)
+    for path, old, new in changes:
+        print(f"{path}: {show_value(old)} -> {show_value(new)}")
+    return 1 if changes else 0

@@ -1,0 +1,48 @@
+"""Deployed-node parameter schemas and the ROS 2 params YAML round trip.
+
+- :mod:`.schema`: one frozen dataclass per deployed node
+  (:class:`PclPreprocessingParams`, :class:`ClusteringParams`), its metadata as
+  :class:`ParamSpec` records (:func:`specs`) and validation.
+- :mod:`.rosyaml`: :class:`ParamsFile`, which reads a params file with ROS 2's
+  typing rules and edits values in place (byte-identical round trip).
+"""
+
+from .rosyaml import (
+    ParamsFile,
+    Problem,
+    format_value,
+    load_node_params,
+    parse_ros_value,
+    ros_scalar,
+)
+from .schema import (
+    NODE_SCHEMAS,
+    ClusteringParams,
+    Issue,
+    NodeParams,
+    ParamSpec,
+    PclPreprocessingParams,
+    check_value,
+    schema_for,
+    specs,
+    validate,
+)
+
+__all__ = [
+    "NODE_SCHEMAS",
+    "ClusteringParams",
+    "Issue",
+    "NodeParams",
+    "ParamSpec",
+    "ParamsFile",
+    "PclPreprocessingParams",
+    "Problem",
+    "check_value",
+    "format_value",
+    "load_node_params",
+    "parse_ros_value",
+    "ros_scalar",
+    "schema_for",
+    "specs",
+    "validate",
+]

@@ -1,0 +1,514 @@
+"""One schema class per deployed node, named and typed exactly as the deployed keys.
+
+Each node's parameters are a frozen dataclass whose defaults are the deployed
+values of ``loki_1`` in ``shared/reference/ai4di/launch_params.yaml``. Every
+field carries its type, range, unit and one line of help in
+``dataclasses.field(metadata={"spec": ...})``; :func:`specs` turns that into
+:class:`ParamSpec` records, which drive validation (here), the params file
+check and export (:mod:`workbench.params.rosyaml`) and the widgets
+(:mod:`workbench.ui`). Key names are the deployed ones, misspellings included
+(``mapTreshold``), so export is one-to-one.
+
+Examples
+--------
+>>> from dataclasses import replace
+>>> c = ClusteringParams()
+>>> c.step, c.min_cluster_size
+(30, 30)
+>>> replace(c, step=10).step
+10
+>>> replace(c, step=180)
+Traceback (most recent call last):
+...
+workbench.errors.ParamsError: step: out of range: expected 1..179 deg, got 180
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import numbers
+import sys
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+from ..errors import ParamsError
+
+__all__ = [
+    "ClusteringParams",
+    "Issue",
+    "NODE_SCHEMAS",
+    "NodeParams",
+    "ParamSpec",
+    "PclPreprocessingParams",
+    "STANDARD_KEYS",
+    "check_value",
+    "schema_for",
+    "specs",
+    "suggest_key",
+    "validate",
+]
+
+#: Parameters every ROS 2 node has, accepted in any node without a schema entry.
+STANDARD_KEYS = frozenset({"use_sim_time", "start_type_description_service"})
+_STANDARD_PREFIXES = ("qos_overrides.",)
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """What one deployed parameter is: the metadata behind validation, export and widgets.
+
+    Parameters
+    ----------
+    name : str
+        The deployed key name.
+    type : type
+        ``bool``, ``int``, ``float`` or ``str``.
+    default : object
+        The deployed value (``loki_1`` in the reference params file).
+    min, max : float, optional
+        Inclusive bounds (``min`` is exclusive when ``exclusive_min``); None when unbounded.
+    unit : str
+        Unit of the value (``"m"``, ``"ns"``, ``"deg"``, ``"points"``...); empty when none.
+    help : str
+        One line of documentation.
+    choices : tuple, optional
+        The allowed values, when the parameter is an enumeration.
+    step : float, optional
+        Widget hint: slider / spin-box increment.
+    exclusive_min : bool
+        True when the value must be strictly greater than ``min`` (e.g. a voxel size > 0).
+    """
+
+    name: str
+    type: type
+    default: Any
+    min: float | None
+    max: float | None
+    unit: str
+    help: str
+    choices: tuple | None = None
+    step: float | None = None
+    exclusive_min: bool = False
+
+    def range_text(self) -> str:
+        """The allowed range as text, e.g. ``"1..179 deg"`` or ``"> 0 m"`` (empty when unbounded)."""
+        unit = f" {self.unit}" if self.unit else ""
+        if self.min is not None and self.max is not None and not self.exclusive_min:
+            return f"{_num(self.min)}..{_num(self.max)}{unit}"
+        parts = []
+        if self.min is not None:
+            parts.append(f"{'>' if self.exclusive_min else '>='} {_num(self.min)}")
+        if self.max is not None:
+            parts.append(f"<= {_num(self.max)}")
+        return " and ".join(parts) + unit if parts else ""
+
+
+@dataclass(frozen=True)
+class Issue:
+    """One problem with a set of values: the keys involved, a message and a severity.
+
+    ``keys[0]`` is the key the problem is reported on; a cross-field problem
+    names every key it involves.
+    """
+
+    keys: tuple[str, ...]
+    message: str
+    severity: str = "error"
+
+    def __str__(self) -> str:
+        return f"{self.keys[0]}: {self.message}"
+
+
+def _num(x: float) -> str:
+    return str(int(x)) if float(x).is_integer() and abs(x) < 1e15 else repr(float(x))
+
+
+def param(
+    default: Any,
+    *,
+    help: str,
+    unit: str = "",
+    min: float | None = None,
+    max: float | None = None,
+    exclusive_min: bool = False,
+    choices: tuple | None = None,
+    step: float | None = None,
+) -> Any:
+    """A dataclass field carrying a parameter's metadata (see :class:`ParamSpec`)."""
+    meta = {
+        "spec": {
+            "unit": unit,
+            "help": help,
+            "min": min,
+            "max": max,
+            "exclusive_min": exclusive_min,
+            "choices": choices,
+            "step": step,
+        }
+    }
+    return field(default=default, metadata=meta)
+
+
+def _type_name(t: type) -> str:
+    return t.__name__
+
+
+def _is_bool(v: object) -> bool:
+    return isinstance(v, bool) or type(v).__name__ == "bool_"
+
+
+def check_value(spec: ParamSpec, value: object, *, ros_file: bool = False) -> str | None:
+    """Return why ``value`` is not valid for ``spec`` (None when it is).
+
+    Parameters
+    ----------
+    spec : ParamSpec
+        The parameter.
+    value : object
+        A Python value (or a value typed by ROS 2 rules, read from a params file).
+    ros_file : bool
+        True when ``value`` was read from a params file: then an integer for a
+        float key is an error, because ROS 2 types ``1`` as an integer and
+        rclcpp refuses an integer for a parameter declared as a double. In
+        Python (False) an int for a float key is accepted and converted.
+
+    Returns
+    -------
+    str or None
+        A message without the key path, e.g. ``"expected int, got '30.5'"``.
+    """
+    t = spec.type
+    if t is bool:
+        if not _is_bool(value):
+            return f"expected bool, got {value!r}"
+        return None
+    if t is int:
+        if _is_bool(value) or not isinstance(value, numbers.Integral):
+            return f"expected int, got {value!r}"
+        value = int(value)
+    elif t is float:
+        if _is_bool(value) or not isinstance(value, numbers.Real):
+            return f"expected float, got {value!r}"
+        if ros_file and isinstance(value, numbers.Integral):
+            return (
+                f"float key given as int {value}; ROS 2 reads it as an integer, "
+                f"write {float(value)!r} (rclcpp refuses an integer for a double parameter)"
+            )
+        value = float(value)
+        if not math.isfinite(value):
+            return f"expected a finite float, got {value!r}"
+        if 0.0 < abs(value) < sys.float_info.min:
+            return f"expected a normal float, got {value!r} (ROS 2 reads a subnormal as a string)"
+    elif t is str:
+        if not isinstance(value, str):
+            return f"expected str, got {value!r}"
+    if spec.choices is not None and value not in spec.choices:
+        return f"expected one of {', '.join(map(repr, spec.choices))}, got {value!r}"
+    if t in (int, float):
+        low_bad = spec.min is not None and (
+            value <= spec.min if spec.exclusive_min else value < spec.min
+        )
+        high_bad = spec.max is not None and value > spec.max
+        if low_bad or high_bad:
+            return f"out of range: expected {spec.range_text()}, got {value!r}"
+    return None
+
+
+def specs(cls: type) -> list[ParamSpec]:
+    """The :class:`ParamSpec` of every field of a node schema class, in deployed-file order.
+
+    Parameters
+    ----------
+    cls : type
+        A schema class (:class:`PclPreprocessingParams`, :class:`ClusteringParams`)
+        or an instance of one.
+
+    Returns
+    -------
+    list of ParamSpec
+    """
+    if not isinstance(cls, type):
+        cls = type(cls)
+    cached = cls.__dict__.get("_specs_cache")
+    if cached is not None:
+        return list(cached)
+    hints = typing.get_type_hints(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        meta = f.metadata.get("spec")
+        if meta is None:
+            continue
+        out.append(ParamSpec(name=f.name, type=hints[f.name], default=f.default, **meta))
+    cls._specs_cache = tuple(out)
+    return out
+
+
+def suggest_key(key: str, known: list[str]) -> str | None:
+    """The known key closest to a misspelt ``key`` (None when nothing is close)."""
+    lowered = {k.lower(): k for k in known}
+    if key.lower() in lowered:
+        return lowered[key.lower()]
+    close = difflib.get_close_matches(key, known, n=1, cutoff=0.6)
+    return close[0] if close else None
+
+
+def validate(cls: type, values: Mapping[str, object], *, ros_file: bool = False) -> list[Issue]:
+    """Check a (possibly partial) mapping of key -> value against a node schema.
+
+    Per-key type and range errors come first, then cross-field errors (only
+    between keys that are present and valid), then warnings about values that
+    hit a defect of the deployed node. Unknown keys are not reported here
+    (the params file check reports them with the file's context).
+
+    Parameters
+    ----------
+    cls : type
+        The schema class.
+    values : mapping of str to object
+        Key -> value; keys that are not in the schema are ignored.
+    ros_file : bool
+        The values were typed by ROS 2 rules from a params file (see :func:`check_value`).
+
+    Returns
+    -------
+    list of Issue
+    """
+    by_name = {s.name: s for s in specs(cls)}
+    issues: list[Issue] = []
+    valid: dict[str, object] = {}
+    for key, value in values.items():
+        spec = by_name.get(key)
+        if spec is None:
+            continue
+        msg = check_value(spec, value, ros_file=ros_file)
+        if msg is None:
+            valid[key] = value
+        else:
+            issues.append(Issue((key,), msg))
+    issues.extend(cls._cross_checks(valid))
+    return issues
+
+
+class NodeParams:
+    """Base of the node schema classes: validation in ``__post_init__`` and helpers.
+
+    Subclasses are frozen dataclasses whose fields are declared with :func:`param`;
+    ``node_name`` is the deployed node name.
+    """
+
+    node_name: ClassVar[str] = ""
+
+    def __post_init__(self) -> None:
+        errors = []
+        for spec in specs(type(self)):
+            value = getattr(self, spec.name)
+            msg = check_value(spec, value)
+            if msg is not None:
+                errors.append(f"{spec.name}: {msg}")
+            elif spec.type is float:
+                object.__setattr__(self, spec.name, float(value))
+            elif spec.type is int:
+                object.__setattr__(self, spec.name, int(value))
+            elif spec.type is bool:
+                object.__setattr__(self, spec.name, bool(value))
+        if not errors:
+            errors = [str(i) for i in self._cross_checks(self.to_dict()) if i.severity == "error"]
+        if errors:
+            raise ParamsError(errors)
+
+    @classmethod
+    def _cross_checks(cls, values: Mapping[str, object]) -> list[Issue]:
+        """Cross-field errors and defect warnings over valid values (override per node)."""
+        return []
+
+    def to_dict(self) -> dict[str, object]:
+        """Key -> value in deployed-file order."""
+        return {s.name: getattr(self, s.name) for s in specs(type(self))}
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, object]) -> NodeParams:
+        """Build from a mapping (keys not given take the deployed defaults).
+
+        Raises
+        ------
+        ParamsError
+            On unknown keys (with a did-you-mean suggestion) or invalid values.
+        """
+        names = [s.name for s in specs(cls)]
+        unknown = [k for k in values if k not in names]
+        if unknown:
+            msgs = []
+            for k in unknown:
+                hint = suggest_key(k, names)
+                msgs.append(f"{k}: unknown key" + (f"; did you mean {hint!r}?" if hint else ""))
+            raise ParamsError(msgs)
+        return cls(**dict(values))
+
+    def warnings(self) -> list[str]:
+        """Values that are valid but hit a defect of the deployed node, one line each."""
+        return [str(i) for i in self._cross_checks(self.to_dict()) if i.severity == "warning"]
+
+
+def _min_max_issue(values: Mapping[str, object], lo: str, hi: str) -> Issue | None:
+    if lo in values and hi in values and values[lo] > values[hi]:
+        return Issue((lo, hi), f"{values[lo]!r} > {hi} {values[hi]!r} (expected {lo} <= {hi})")
+    return None
+
+
+@dataclass(frozen=True)
+class PclPreprocessingParams(NodeParams):
+    """Parameters of ``pcl_preprocessing_node`` (crop, floor, voxel grid, map crop, aggregation).
+
+    Order of operations per cloud (SEMANTICS.md): crop box, floor removal,
+    voxel grid, transform to ``map_frame``, map crop, publish, aggregation.
+    Defaults are the deployed values.
+    """
+
+    node_name: ClassVar[str] = "pcl_preprocessing_node"
+
+    crop: bool = param(True, help="Keep only points inside the box [filter_*_min, filter_*_max] "
+                       "(inclusive, raw sensor frame, x forward).")
+    detectFloor: bool = param(False, help="Remove the RANSAC floor plane (0.1 m distance "
+                              "threshold, fixed in the node; no axis constraint).")
+    downSample: bool = param(True, help="Voxel grid with leaf (voxel_grid_x_res, _y_res, _z_res); "
+                             "each occupied voxel becomes the centroid of its points.")
+    mapCrop: bool = param(True, help="Drop points outside the costmap or with cost > mapTreshold.")
+    enableAgg: bool = param(True, help="Concatenate map-frame clouds over windows of agg_window "
+                            "ns; clustering_node consumes the aggregate.")
+    createLocalMap: bool = param(False, help="Publish an occupancy grid of the cloud (defective "
+                                 "in the deployed node; unused).")
+    input_topic: str = param("/livox/lidar", help="Input PointCloud2 topic (raw LiDAR).")
+    output_cloud_topic: str = param("preprocess/filteredPcl", help="Topic of the filtered cloud "
+                                    "(the aggregate is published below it, .../agg).")
+    output_map_topic: str = param("preprocess/localMap", help="Topic of the local occupancy grid "
+                                  "(createLocalMap).")
+    filter_x_min: float = param(0.1, unit="m", step=0.05,
+                                help="Crop box lower x bound, sensor frame (inclusive).")
+    filter_y_min: float = param(-10.0, unit="m", step=0.05,
+                                help="Crop box lower y bound, sensor frame (inclusive).")
+    filter_z_min: float = param(-0.2, unit="m", step=0.05,
+                                help="Crop box lower z bound, sensor frame (inclusive).")
+    filter_x_max: float = param(25.0, unit="m", step=0.05,
+                                help="Crop box upper x bound, sensor frame (inclusive).")
+    filter_y_max: float = param(10.0, unit="m", step=0.05,
+                                help="Crop box upper y bound, sensor frame (inclusive).")
+    filter_z_max: float = param(2.0, unit="m", step=0.05,
+                                help="Crop box upper z bound, sensor frame (inclusive).")
+    voxel_grid_x_res: float = param(0.025, unit="m", min=0.0, exclusive_min=True, step=0.005,
+                                    help="Voxel leaf size along x (x and y should be the same).")
+    voxel_grid_y_res: float = param(0.025, unit="m", min=0.0, exclusive_min=True, step=0.005,
+                                    help="Voxel leaf size along y (x and y should be the same).")
+    voxel_grid_z_res: float = param(0.025, unit="m", min=0.0, exclusive_min=True, step=0.005,
+                                    help="Voxel leaf size along z.")
+    mapTreshold: int = param(200, unit="cost", min=0, max=255, step=1,
+                             help="Keep a point when its costmap cost is <= this (nav2: 253 "
+                             "inscribed, 254 lethal, 255 unknown).")
+    map_frame: str = param("map", help="Frame the cloud is transformed to (robot pose at the "
+                           "cloud's time) before the map crop.")
+    agg_window: float = param(2e8, unit="ns", min=0.0, exclusive_min=True, step=1e7,
+                              help="Aggregation window; the frame that closes a window triggers "
+                              "publishing and is itself dropped.")
+    costmap_node_name: str = param("pcl_preprocessing_costmap",
+                                   help="Name of the costmap node used by mapCrop.")
+    local_costmap_namespace: str = param("pcl_preprocessing_costmap",
+                                         help="Namespace of the costmap node used by mapCrop.")
+    debug: bool = param(False, help="Verbose logging and debug output.")
+
+    @classmethod
+    def _cross_checks(cls, values: Mapping[str, object]) -> list[Issue]:
+        out = []
+        for axis in "xyz":
+            issue = _min_max_issue(values, f"filter_{axis}_min", f"filter_{axis}_max")
+            if issue is not None:
+                out.append(issue)
+        x, y = values.get("voxel_grid_x_res"), values.get("voxel_grid_y_res")
+        if x is not None and y is not None and x != y:
+            out.append(Issue(
+                ("voxel_grid_x_res", "voxel_grid_y_res"),
+                f"voxel_grid_x_res {x!r} != voxel_grid_y_res {y!r}; the file says x and y "
+                "should be the same",
+                "warning",
+            ))
+        return out
+
+
+@dataclass(frozen=True)
+class ClusteringParams(NodeParams):
+    """Parameters of ``clustering_node`` (Euclidean clusters and their boxes).
+
+    Clusters with ``min_cluster_size <= n <= max_cluster_size`` are kept,
+    largest first; ``OBB`` selects the rotation search about z by ``step``
+    degrees. Defaults are the deployed values.
+    """
+
+    node_name: ClassVar[str] = "clustering_node"
+
+    cluster_tolerance: float = param(0.2, unit="m", min=0.0, exclusive_min=True, step=0.01,
+                                     help="Max distance between linked points of one cluster "
+                                     "(in meters).")
+    min_cluster_size: int = param(30, unit="points", min=1, step=1,
+                                  help="Clusters with fewer points are dropped.")
+    max_cluster_size: int = param(5000, unit="points", min=1, step=1,
+                                  help="Clusters with more points are dropped (not split).")
+    input_topic: str = param("preprocess/filteredPcl/agg", help="Input cloud topic (the "
+                             "aggregated, map-frame cloud of pcl_preprocessing_node).")
+    output_topic: str = param("detection/detections_clusters", help="Output topic of the 3D "
+                              "boxes.")
+    OBB: bool = param(True, help="Oriented boxes by a rotation search about z; false gives "
+                      "axis-aligned boxes (size reported as the max corner: defect).")
+    step: int = param(30, unit="deg", min=1, max=179, step=1,
+                      help="Rotation step of the OBB search (k * step < 180); odd values hit "
+                      "a defect.")
+    debug: bool = param(False, help="Verbose logging and debug output.")
+
+    @classmethod
+    def _cross_checks(cls, values: Mapping[str, object]) -> list[Issue]:
+        out = []
+        issue = _min_max_issue(values, "min_cluster_size", "max_cluster_size")
+        if issue is not None:
+            out.append(issue)
+        step = values.get("step")
+        if isinstance(step, int) and step % 2 == 1:
+            out.append(Issue(
+                ("step",),
+                f"odd step {step}: the deployed node rotates by {step - 1} degrees per pass "
+                f"while reporting k*{step} (use an even step)",
+                "warning",
+            ))
+        return out
+
+
+#: Deployed node name -> schema class.
+NODE_SCHEMAS: dict[str, type[NodeParams]] = {
+    "pcl_preprocessing_node": PclPreprocessingParams,
+    "clustering_node": ClusteringParams,
+}
+
+
+def schema_for(node: str | type | NodeParams) -> type[NodeParams]:
+    """The schema class of a node name, class or instance.
+
+    Raises
+    ------
+    ParamsError
+        When there is no schema for that node.
+    """
+    if isinstance(node, NodeParams):
+        return type(node)
+    if isinstance(node, type) and issubclass(node, NodeParams):
+        return node
+    try:
+        return NODE_SCHEMAS[str(node)]
+    except KeyError:
+        raise ParamsError(
+            f"{node}: no schema for this node (known: {', '.join(NODE_SCHEMAS)})"
+        ) from None
+
+
+def is_standard_key(key: str) -> bool:
+    """True for parameters every ROS 2 node has (``use_sim_time``, ``qos_overrides.*``)."""
+    return key in STANDARD_KEYS or key.startswith(_STANDARD_PREFIXES)
