@@ -43,5 +43,5 @@ def ensure_sample(path: str | Path | None = None, progress: bool = True) -> Path
             return out
     except WorkbenchError:  # missing or unreadable: generate it again
         pass
-    simulate(out, progress=progress, **SAMPLE_SCENARIO)
+    simulate(out, progress=progress, overwrite=True, **SAMPLE_SCENARIO)
     return out

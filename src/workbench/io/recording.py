@@ -1,0 +1,582 @@
+"""Recordings in the layout of the deployed writer node (``image_pcl_saver``).
+
+Layout of a recording folder ``DIR``::
+
+    DIR/pcl/pcl000000.pcd ...   one ASCII PCD per message, every field of the message
+    DIR/pcl/timestamps.csv      one line per saved file: "<sec>.<nanosec>, <n>"
+    DIR/gt/labels000000.npy     (simulated data) per-point instance ids, int32, -1 = background
+    DIR/ground_truth.json       (simulated data) boxes per frame, see GROUND_TRUTH_FORMAT
+    DIR/scene.json              (simulated data) the scene description
+
+In ``timestamps.csv`` the nanoseconds are written as a plain integer, not
+zero-padded: ``5.5000`` is 5 s + 5000 ns, not 5.5 s (:func:`parse_stamp`).
+``<n>`` is the writer's counter, the number in the file name (the counter
+advances even when a save fails, so numbers may skip). The players sort the
+file names and publish them in that order; :attr:`Recording.frames` is sorted
+the same way.
+
+``ground_truth.json``::
+
+    {"format": "workbench.ground_truth/1", "frame": "lidar",
+     "lidar": "mid70", "seed": 0, "rate_hz": 10.0,
+     "sensor_pose": {"frame": "room", "xyz": [x, y, z], "yaw": rad, "T_room_lidar": 4x4},
+     "classes": ["box", "person"],
+     "frames": [{"index": n, "file": "pcl/pcl000000.pcd",
+                 "stamp": {"sec": s, "nanosec": ns}, "n_points": N,
+                 "labels": "gt/labels000000.npy",
+                 "boxes": [Box3D.to_dict() + {"class": str, "n_points": int}, ...]}]}
+
+Boxes are in the sensor frame of the cloud they belong to; ``n_points`` of a
+box is the number of points of that frame that hit the object (0 when it is
+hidden or between scan lines).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DataMissingError, WorkbenchError
+from ..types import Box3D, Cloud
+from .pcd import read_pcd, write_pcd
+
+__all__ = [
+    "GROUND_TRUTH_FORMAT",
+    "Recording",
+    "RecordingWriter",
+    "format_stamp",
+    "parse_stamp",
+    "read_timestamps",
+    "format_timestamps",
+    "stamp_to_seconds",
+    "pcd_name",
+    "labels_name",
+]
+
+GROUND_TRUTH_FORMAT = "workbench.ground_truth/1"
+PCL_DIR = "pcl"
+GT_DIR = "gt"
+TIMESTAMPS = "timestamps.csv"
+GROUND_TRUTH = "ground_truth.json"
+SCENE = "scene.json"
+
+_STAMP_RE = re.compile(r"^(\d+)\.(\d{1,9})$")
+_PCD_RE = re.compile(r"^pcl(\d+)\.pcd$")
+
+
+def parse_stamp(text: str) -> tuple[int, int]:
+    """Parse a writer-node stamp ``"<sec>.<nanosec>"`` with unpadded nanoseconds.
+
+    Parameters
+    ----------
+    text : str
+        E.g. ``"5.5000"`` (5 s + 5000 ns) or ``"5.500000000"`` (5.5 s).
+
+    Returns
+    -------
+    (int, int)
+        Seconds and nanoseconds (0 <= nanosec < 1e9).
+
+    Raises
+    ------
+    WorkbenchError
+        When the text is not two unsigned integers joined by a dot, or the
+        nanoseconds have more than 9 digits.
+
+    Examples
+    --------
+    >>> parse_stamp("5.5000")
+    (5, 5000)
+    >>> parse_stamp("5.500000000")
+    (5, 500000000)
+    """
+    m = _STAMP_RE.match(text.strip())
+    if m is None:
+        raise WorkbenchError(
+            f"bad stamp {text.strip()!r}: expected '<sec>.<nanosec>' with integer "
+            "sec and 1-9 digit nanosec"
+        )
+    return int(m.group(1)), int(m.group(2))
+
+
+def format_stamp(sec: int, nsec: int) -> str:
+    """Format a stamp as the writer node does: ``f"{sec}.{nsec}"`` (nanosec not padded).
+
+    Examples
+    --------
+    >>> format_stamp(5, 5000)
+    '5.5000'
+    """
+    sec, nsec = int(sec), int(nsec)
+    if sec < 0 or not 0 <= nsec < 1_000_000_000:
+        raise WorkbenchError(f"bad stamp ({sec}, {nsec}): need sec >= 0 and 0 <= nanosec < 1e9")
+    return f"{sec}.{nsec}"
+
+
+def stamp_to_seconds(stamp: tuple[int, int]) -> float:
+    """Stamp ``(sec, nanosec)`` as float seconds."""
+    return stamp[0] + stamp[1] * 1e-9
+
+
+def format_timestamps(rows: Sequence[tuple[tuple[int, int], int]]) -> str:
+    """Text of a ``timestamps.csv``: one ``"<sec>.<nanosec>, <n>"`` line per (stamp, n)."""
+    return "".join(f"{format_stamp(*stamp)}, {int(n)}\n" for stamp, n in rows)
+
+
+def read_timestamps(path: str | os.PathLike) -> list[tuple[tuple[int, int], int]]:
+    """Read a writer-node ``timestamps.csv``.
+
+    Parameters
+    ----------
+    path : path-like
+
+    Returns
+    -------
+    list of ((sec, nanosec), n)
+        One entry per non-blank line, in file order; ``n`` is the file counter.
+
+    Raises
+    ------
+    DataMissingError
+        When the file does not exist.
+    WorkbenchError
+        When a line does not parse; the message names the file and the line.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DataMissingError(f"{path}: timestamps file missing")
+    rows = []
+    text = path.read_text(encoding="utf-8", errors="replace")
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        if not line.strip():
+            continue
+        parts = line.split(",")
+        try:
+            if len(parts) != 2:
+                raise WorkbenchError("expected 2 comma-separated values")
+            stamp = parse_stamp(parts[0])
+            n_text = parts[1].strip()
+            if not n_text.isdigit():
+                raise WorkbenchError(f"file counter {n_text!r} is not an unsigned integer")
+        except WorkbenchError as exc:
+            raise WorkbenchError(
+                f"{path}:{lineno}: expected '<sec>.<nanosec>, <n>', got {line.strip()[:60]!r} ({exc})"
+            ) from None
+        rows.append((stamp, int(n_text)))
+    return rows
+
+
+def pcd_name(n: int) -> str:
+    """File name of cloud number ``n``: ``pcl%06d.pcd``."""
+    return f"pcl{int(n):06d}.pcd"
+
+
+def labels_name(n: int) -> str:
+    """File name of the per-point labels of cloud ``n``: ``labels%06d.npy``."""
+    return f"labels{int(n):06d}.npy"
+
+
+@dataclass
+class Recording:
+    """A recorded (or simulated) folder in the writer-node layout, opened for reading.
+
+    Use :meth:`open`. Index ``i`` runs over the clouds in player order (sorted
+    file names).
+
+    Attributes
+    ----------
+    root : Path
+    frames : list of Path
+        The PCD files, sorted by name like the players.
+    numbers : list of int
+        The writer's counter of each file (the digits of its name).
+    timestamps : list of (int, int)
+        ``(sec, nanosec)`` of each file.
+    meta : dict
+        ``ground_truth.json`` without its frames (empty when there is none).
+    """
+
+    root: Path
+    frames: list[Path]
+    numbers: list[int]
+    timestamps: list[tuple[int, int]]
+    meta: dict = field(default_factory=dict)
+    _gt_frames: dict[int, dict] | None = field(default=None, repr=False)
+
+    @classmethod
+    def open(cls, path: str | os.PathLike) -> Recording:
+        """Open the recording folder ``path`` (the one holding ``pcl/``).
+
+        Raises
+        ------
+        DataMissingError
+            When the folder, ``pcl/`` or ``pcl/timestamps.csv`` is missing.
+        WorkbenchError
+            When a timestamps line does not parse, a file name is not
+            ``pclNNNNNN.pcd``, a counter appears twice, or files and lines do
+            not match one to one.
+        """
+        root = Path(path)
+        if not root.is_dir():
+            raise DataMissingError(f"{root}: recording folder does not exist")
+        pcl = root / PCL_DIR
+        if not pcl.is_dir():
+            raise DataMissingError(
+                f"{root}: no {PCL_DIR}/ folder (expected {PCL_DIR}/pclNNNNNN.pcd)"
+            )
+        files = sorted(
+            p for p in pcl.iterdir() if p.suffix == ".pcd" and not p.name.startswith(".")
+        )
+        numbers = []
+        for p in files:
+            m = _PCD_RE.match(p.name)
+            if m is None:
+                raise WorkbenchError(f"{p}: unexpected file name, expected pclNNNNNN.pcd")
+            numbers.append(int(m.group(1)))
+        ts_path = pcl / TIMESTAMPS
+        rows = read_timestamps(ts_path)
+        stamp_of: dict[int, tuple[int, int]] = {}
+        line_of: dict[int, int] = {}
+        for k, (stamp, n) in enumerate(rows):
+            if n in stamp_of:
+                raise WorkbenchError(
+                    f"{ts_path}: file counter {n} appears twice (entries {line_of[n] + 1} and {k + 1})"
+                )
+            stamp_of[n] = stamp
+            line_of[n] = k
+        no_line = [p.name for p, n in zip(files, numbers, strict=True) if n not in stamp_of]
+        no_file = sorted(set(stamp_of) - set(numbers))
+        if no_line or no_file:
+            detail = []
+            if no_line:
+                detail.append(
+                    f"files without a line: {', '.join(no_line[:3])}{' ...' if len(no_line) > 3 else ''}"
+                )
+            if no_file:
+                detail.append(
+                    f"lines without a file: counter {', '.join(map(str, no_file[:3]))}{' ...' if len(no_file) > 3 else ''}"
+                )
+            raise WorkbenchError(
+                f"{ts_path}: {len(rows)} lines but {len(files)} PCD files in {pcl} ({'; '.join(detail)})"
+            )
+        rec = cls(
+            root=root,
+            frames=files,
+            numbers=numbers,
+            timestamps=[stamp_of[n] for n in numbers],
+        )
+        gt_path = root / GROUND_TRUTH
+        if gt_path.is_file():
+            rec._load_ground_truth(gt_path)
+        return rec
+
+    def _load_ground_truth(self, path: Path) -> None:
+        try:
+            gt = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise WorkbenchError(f"{path}: not valid JSON ({exc})") from exc
+        if not isinstance(gt, dict) or gt.get("format") != GROUND_TRUTH_FORMAT:
+            raise WorkbenchError(f"{path}: expected format {GROUND_TRUTH_FORMAT!r}")
+        frames = gt.pop("frames", [])
+        self.meta = gt
+        try:
+            self._gt_frames = {int(f["index"]): f for f in frames}
+        except (KeyError, TypeError, ValueError) as exc:
+            raise WorkbenchError(f"{path}: a frame entry has no integer 'index' ({exc!r})") from exc
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    @property
+    def has_ground_truth(self) -> bool:
+        """True when the folder holds a ``ground_truth.json``."""
+        return self._gt_frames is not None
+
+    def _check_index(self, i: int) -> int:
+        if not -len(self) <= i < len(self):
+            raise WorkbenchError(f"{self.root}: frame {i} out of range (recording has {len(self)})")
+        return i % len(self)
+
+    def stamp(self, i: int) -> float:
+        """Stamp of frame ``i`` in float seconds."""
+        return stamp_to_seconds(self.timestamps[self._check_index(i)])
+
+    def cloud(self, i: int) -> Cloud:
+        """Read the cloud of frame ``i`` (every field of the file)."""
+        return read_pcd(self.frames[self._check_index(i)])
+
+    def gt_entry(self, i: int) -> dict:
+        """The raw ``ground_truth.json`` entry of frame ``i`` (index, file, stamp, n_points, boxes...)."""
+        i = self._check_index(i)
+        if self._gt_frames is None:
+            raise DataMissingError(f"{self.root}: no {GROUND_TRUTH} (not a simulated recording?)")
+        n = self.numbers[i]
+        if n not in self._gt_frames:
+            raise DataMissingError(f"{self.root / GROUND_TRUTH}: no entry for frame index {n}")
+        return self._gt_frames[n]
+
+    def ground_truth(self, i: int, min_points: int = 0) -> list[Box3D]:
+        """Ground-truth boxes of frame ``i`` in the cloud's frame.
+
+        Parameters
+        ----------
+        i : int
+            Frame index (player order).
+        min_points : int
+            Keep only objects hit by at least this many points of the frame
+            (``1`` = the objects the sensor saw); boxes without a count are kept.
+
+        Returns
+        -------
+        list of Box3D
+            ``label`` = class, ``track_id`` = object id, ``score`` = 1.
+        """
+        out = []
+        for d in self.gt_entry(i).get("boxes", []):
+            if "n_points" in d and int(d["n_points"]) < min_points:  # unknown counts: keep
+                continue
+            box = Box3D.from_dict(d)
+            if "class" in d and d["class"] != box.label:
+                box = Box3D.from_dict({**d, "label": d["class"]})
+            out.append(box)
+        return out
+
+    def gt_points(self, i: int) -> list[int] | None:
+        """Points of frame ``i`` on each object, aligned with :meth:`ground_truth` ``(i)``.
+
+        Returns None when the ground truth has no point counts (hand-made files).
+        """
+        boxes = self.gt_entry(i).get("boxes", [])
+        if any("n_points" not in d for d in boxes):
+            return None
+        return [int(d["n_points"]) for d in boxes]
+
+    def labels(self, i: int) -> np.ndarray:
+        """Per-point instance labels of frame ``i``: (N,) int32, -1 for background."""
+        entry = self.gt_entry(i)
+        rel = entry.get("labels", f"{GT_DIR}/{labels_name(self.numbers[self._check_index(i)])}")
+        path = self.root / rel
+        if not path.is_file():
+            raise DataMissingError(f"{path}: labels file missing")
+        try:
+            arr = np.load(path, allow_pickle=False)
+        except (OSError, ValueError) as exc:
+            raise WorkbenchError(f"{path}: not a numpy .npy file ({exc})") from exc
+        if arr.ndim != 1 or arr.dtype.kind not in "iu":
+            raise WorkbenchError(
+                f"{path}: expected a 1-D integer array, got {arr.dtype} {arr.shape}"
+            )
+        if "n_points" in entry and len(arr) != int(entry["n_points"]):
+            raise WorkbenchError(
+                f"{path}: {len(arr)} labels but the frame has {entry['n_points']} points"
+            )
+        return arr.astype(np.int32, copy=False)
+
+    def scene(self) -> dict:
+        """The ``scene.json`` description of a simulated recording."""
+        path = self.root / SCENE
+        if not path.is_file():
+            raise DataMissingError(f"{path}: scene description missing")
+        return json.loads(path.read_text(encoding="utf-8"))
+
+
+class RecordingWriter:
+    """Write a recording folder; it appears at ``out_dir`` only when complete.
+
+    Files go to a hidden staging folder beside ``out_dir``
+    (``.NAME.partial``) that is renamed to ``out_dir`` by :meth:`finish`; an
+    exception inside the ``with`` block removes it, so an interrupted run never
+    leaves a half-written recording (and PCDs are themselves written atomically).
+
+    Parameters
+    ----------
+    out_dir : path-like
+        Destination folder; must not exist (or be empty) unless ``overwrite``.
+    overwrite : bool
+        Replace an existing ``out_dir`` (only once the new one is complete).
+    start_counter : int
+        File counter of the first cloud (the node's ``start_pcl_counter``).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> d = Path(tempfile.mkdtemp()) / "rec"
+    >>> with RecordingWriter(d) as w:
+    ...     _ = w.add(Cloud(np.zeros((2, 3), np.float32)), (5, 5000))
+    >>> (d / "pcl" / "timestamps.csv").read_text()
+    '5.5000, 0\\n'
+    """
+
+    def __init__(
+        self, out_dir: str | os.PathLike, overwrite: bool = False, start_counter: int = 0
+    ) -> None:
+        self.out_dir = Path(out_dir)
+        if self.out_dir.exists() and not overwrite:
+            if not self.out_dir.is_dir() or any(self.out_dir.iterdir()):
+                raise WorkbenchError(f"{self.out_dir}: exists and is not empty (use overwrite)")
+        self.overwrite = overwrite
+        self.staging = self.out_dir.parent / f".{self.out_dir.name}.partial"
+        self.out_dir.parent.mkdir(parents=True, exist_ok=True)
+        if self.staging.exists():
+            shutil.rmtree(self.staging)  # left by a run that was killed
+        (self.staging / PCL_DIR).mkdir(parents=True)
+        self._counter = int(start_counter)
+        self._rows: list[tuple[tuple[int, int], int]] = []
+        self._gt: list[dict] = []
+        self._has_gt = False
+        self._done = False
+
+    def __enter__(self) -> RecordingWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None:
+            self.abort()
+        elif not self._done:
+            self.finish()
+
+    def add(
+        self,
+        cloud: Cloud,
+        stamp: tuple[int, int],
+        boxes: Sequence[Box3D] | None = None,
+        n_points: Sequence[int] | None = None,
+        labels: np.ndarray | None = None,
+    ) -> int:
+        """Write the next cloud (ASCII PCD) with its stamp and optional ground truth.
+
+        Parameters
+        ----------
+        cloud : Cloud
+            Written with all its fields.
+        stamp : (int, int)
+            ``(sec, nanosec)``.
+        boxes : sequence of Box3D, optional
+            Ground-truth boxes in the cloud's frame (``label`` is the class).
+        n_points : sequence of int, optional
+            Points of the cloud on each box (same order as ``boxes``).
+        labels : (N,) int array, optional
+            Per-point instance labels (-1 background), saved as ``gt/labelsNNNNNN.npy``.
+
+        Returns
+        -------
+        int
+            The file counter used.
+        """
+        if self._done:
+            raise WorkbenchError(f"{self.out_dir}: writer already finished")
+        n = self._counter
+        format_stamp(*stamp)  # validate before writing anything
+        write_pcd(self.staging / PCL_DIR / pcd_name(n), cloud, encoding="ascii")
+        entry: dict = {
+            "index": n,
+            "file": f"{PCL_DIR}/{pcd_name(n)}",
+            "stamp": {"sec": int(stamp[0]), "nanosec": int(stamp[1])},
+            "n_points": len(cloud),
+        }
+        if labels is not None:
+            lab = np.asarray(labels)
+            if lab.shape != (len(cloud),):
+                raise WorkbenchError(f"labels: expected shape ({len(cloud)},), got {lab.shape}")
+            (self.staging / GT_DIR).mkdir(exist_ok=True)
+            path = self.staging / GT_DIR / labels_name(n)
+            _atomic_write(path, _npy_bytes(lab.astype(np.int32)))
+            entry["labels"] = f"{GT_DIR}/{labels_name(n)}"
+            self._has_gt = True
+        if boxes is not None:
+            counts = list(n_points) if n_points is not None else [None] * len(boxes)
+            if len(counts) != len(boxes):
+                raise WorkbenchError(f"n_points: expected {len(boxes)} values, got {len(counts)}")
+            entry["boxes"] = [
+                {**b.to_dict(), "class": b.label, **({} if c is None else {"n_points": int(c)})}
+                for b, c in zip(boxes, counts, strict=True)
+            ]
+            self._has_gt = True
+        self._gt.append(entry)
+        self._rows.append(((int(stamp[0]), int(stamp[1])), n))
+        self._counter += 1
+        return n
+
+    def write_json(self, name: str, obj: object) -> None:
+        """Write an extra JSON file (e.g. ``scene.json``) at the recording's top level."""
+        _atomic_write(self.staging / name, (json.dumps(obj, indent=1) + "\n").encode())
+
+    def finish(self, meta: dict | None = None) -> Path:
+        """Write ``timestamps.csv`` (and ``ground_truth.json``), then publish the folder.
+
+        Parameters
+        ----------
+        meta : dict, optional
+            Top-level entries of ``ground_truth.json`` (lidar, seed, rate_hz,
+            sensor_pose, classes...). The file is written when ``meta`` is given
+            or any frame had ground truth.
+
+        Returns
+        -------
+        Path
+            ``out_dir``.
+        """
+        if self._done:
+            return self.out_dir
+        _atomic_write(self.staging / PCL_DIR / TIMESTAMPS, format_timestamps(self._rows).encode())
+        if meta is not None or self._has_gt:
+            head = {"format": GROUND_TRUTH_FORMAT, "frame": "lidar", **(meta or {})}
+            _atomic_write(self.staging / GROUND_TRUTH, _ground_truth_text(head, self._gt).encode())
+        trash = None
+        if self.out_dir.exists():
+            trash = self.out_dir.parent / f".{self.out_dir.name}.old"
+            if trash.exists():
+                shutil.rmtree(trash)
+            os.replace(self.out_dir, trash)
+        os.replace(self.staging, self.out_dir)
+        if trash is not None:
+            shutil.rmtree(trash)
+        self._done = True
+        return self.out_dir
+
+    def abort(self) -> None:
+        """Remove the staging folder; ``out_dir`` is left as it was."""
+        self._done = True
+        shutil.rmtree(self.staging, ignore_errors=True)
+
+
+def _ground_truth_text(head: dict, frames: list[dict]) -> str:
+    """``ground_truth.json`` text: the header keys one per line, then one line per frame."""
+    lines = [f"{json.dumps(k)}: {json.dumps(v)}" for k, v in head.items()]
+    body = ",\n".join(json.dumps(f) for f in frames)
+    return "{\n" + ",\n".join(lines) + ',\n"frames": [\n' + body + "\n]\n}\n"
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to a temporary file beside ``path`` and rename it over ``path``.
+
+    The file gets the usual permissions (0666 minus the umask), unlike mkstemp's 0600.
+    """
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _npy_bytes(arr: np.ndarray) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    np.save(buf, arr, allow_pickle=False)
+    return buf.getvalue()

@@ -1,0 +1,699 @@
+"""Synthetic indoor scenes: a room, static crates and walking people.
+
+A :class:`Scene` is plain data (JSON round trip with :meth:`Scene.to_dict` /
+:meth:`Scene.from_dict`) in the *room* frame: x along the room's long axis from
+the back wall (x = 0) to the front wall (x = ``length``), y across it
+(``-width/2`` .. ``width/2``), z up from the floor. The sensor is mounted at
+:class:`Mount` (position and yaw; no roll or pitch, so that every ground-truth
+box stays a z-rotated :class:`~workbench.types.Box3D` in the sensor frame).
+
+:func:`make_scene` places objects from a seed so that they overlap neither each
+other nor the walls and lie inside the sensor's view (the MID-70 cone, the
+narrowest of the simulated LiDARs). People walk closed piecewise-linear paths at
+a constant speed, facing along their heading. :meth:`Scene.raycasting_scene`
+builds the Open3D ray-casting scene of one instant in the sensor frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..errors import WorkbenchError
+from ..geometry import invert_transform, make_transform, rot_z, transform_points
+from ..types import Box3D
+
+if TYPE_CHECKING:  # open3d is imported lazily: it takes a second to load
+    import open3d as o3d
+
+__all__ = [
+    "Room",
+    "Mount",
+    "SceneObject",
+    "Scene",
+    "SceneConfig",
+    "make_scene",
+    "BACKGROUND",
+    "CLASSES",
+]
+
+#: Per-point instance label of everything that is not an object (floor, walls, ceiling).
+BACKGROUND = -1
+#: Object classes the generator produces.
+CLASSES = ("box", "person")
+
+SCENE_FORMAT = "workbench.scene/1"
+
+_FLOOR_REFLECTIVITY = 0.25
+_WALL_REFLECTIVITY = 0.6
+
+
+@dataclass(frozen=True)
+class Room:
+    """A rectangular room without a ceiling (unless ``ceiling`` is set).
+
+    Parameters
+    ----------
+    length : float
+        Extent along x in metres (the floor spans ``0 .. length``).
+    width : float
+        Extent along y in metres (``-width/2 .. width/2``).
+    wall_height : float
+        Height of the four walls in metres.
+    ceiling : bool
+        Close the room at ``wall_height`` (every ray then hits something).
+    """
+
+    length: float = 24.0
+    width: float = 16.0
+    wall_height: float = 3.0
+    ceiling: bool = False
+
+    def __post_init__(self) -> None:
+        if min(self.length, self.width, self.wall_height) <= 0:
+            raise WorkbenchError(
+                f"Room: length, width and wall_height must be > 0, got "
+                f"{self.length}, {self.width}, {self.wall_height}"
+            )
+
+    def contains_xy(self, xy: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """Mask of room-frame points ``xy`` (N, 2) at least ``margin`` inside the walls."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        return (
+            (xy[:, 0] >= margin)
+            & (xy[:, 0] <= self.length - margin)
+            & (np.abs(xy[:, 1]) <= self.width / 2 - margin)
+        )
+
+
+@dataclass(frozen=True)
+class Mount:
+    """Pose of the sensor in the room frame (ROS body frame: x forward, y left, z up).
+
+    Parameters
+    ----------
+    xyz : tuple of 3 float
+        Sensor origin in the room frame, metres.
+    yaw : float
+        Heading of the sensor's x axis about the room's z axis, radians.
+    """
+
+    xyz: tuple[float, float, float] = (0.5, 0.0, 0.6)
+    yaw: float = 0.0
+
+    def __post_init__(self) -> None:
+        xyz = tuple(float(v) for v in self.xyz)
+        if len(xyz) != 3:
+            raise WorkbenchError(f"Mount.xyz: expected 3 values, got {len(xyz)}")
+        object.__setattr__(self, "xyz", xyz)
+        object.__setattr__(self, "yaw", float(self.yaw))
+
+    @property
+    def T_room_lidar(self) -> np.ndarray:
+        """(4, 4) transform from the sensor frame to the room frame."""
+        return make_transform(rot_z(self.yaw), self.xyz)
+
+    @property
+    def T_lidar_room(self) -> np.ndarray:
+        """(4, 4) transform from the room frame to the sensor frame."""
+        return invert_transform(self.T_room_lidar)
+
+
+@dataclass(frozen=True)
+class SceneObject:
+    """One object of the scene: a static crate or a walking person.
+
+    Parameters
+    ----------
+    track_id : int
+        Identity, unique in the scene (also the per-point instance label).
+    label : str
+        Class, one of :data:`CLASSES`.
+    size : tuple of 3 float
+        Box extents (dx, dy, dz) along the object's own axes; for a person dx is
+        the depth along the walking direction and dy the shoulder width.
+    shape : str
+        ``"box"`` (a cuboid filling ``size``) or ``"capsule"`` (an elliptic
+        cylinder with a domed top, inscribed in ``size``).
+    reflectivity : float
+        Diffuse reflectivity in (0, 1], drives the LiDAR intensity.
+    waypoints : tuple of (x, y) pairs
+        Room-frame footprint centres: one for a static object, several for a
+        closed walking loop (the last waypoint joins the first).
+    yaw : float
+        Heading of a static object (radians, room frame); ignored when moving.
+    speed : float
+        Walking speed along the loop in m/s (0 for static objects).
+    phase : float
+        Arc length along the loop at t = 0, metres.
+    """
+
+    track_id: int
+    label: str
+    size: tuple[float, float, float]
+    shape: str = "box"
+    reflectivity: float = 0.5
+    waypoints: tuple[tuple[float, float], ...] = ((0.0, 0.0),)
+    yaw: float = 0.0
+    speed: float = 0.0
+    phase: float = 0.0
+    _cum: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        size = tuple(float(v) for v in self.size)
+        wps = tuple((float(x), float(y)) for x, y in self.waypoints)
+        if len(size) != 3 or min(size) <= 0:
+            raise WorkbenchError(f"object {self.track_id}: size must be 3 values > 0, got {size}")
+        if self.shape not in ("box", "capsule"):
+            raise WorkbenchError(
+                f"object {self.track_id}: shape must be 'box' or 'capsule', got {self.shape!r}"
+            )
+        if not wps:
+            raise WorkbenchError(f"object {self.track_id}: needs at least one waypoint")
+        object.__setattr__(self, "size", size)
+        object.__setattr__(self, "waypoints", wps)
+        pts = np.array(wps + wps[:1], dtype=np.float64)
+        seg = np.hypot(*np.diff(pts, axis=0).T) if len(wps) > 1 else np.zeros(0)
+        object.__setattr__(self, "_cum", np.concatenate([[0.0], np.cumsum(seg)]))
+
+    @property
+    def moving(self) -> bool:
+        """True when the object walks a loop (two or more waypoints and a speed > 0)."""
+        return len(self.waypoints) > 1 and self.speed > 0 and self._cum[-1] > 0
+
+    @property
+    def path_length(self) -> float:
+        """Length of the closed loop in metres (0 for a static object)."""
+        return float(self._cum[-1])
+
+    def pose(self, t: float) -> tuple[np.ndarray, float]:
+        """Room-frame box centre (3,) and yaw (radians) at time ``t`` seconds."""
+        half_h = self.size[2] / 2.0
+        if not self.moving:
+            x, y = self.waypoints[0]
+            return np.array([x, y, half_h]), float(self.yaw)
+        pts = np.array(self.waypoints + self.waypoints[:1], dtype=np.float64)
+        s = (self.phase + self.speed * float(t)) % self._cum[-1]
+        k = int(np.searchsorted(self._cum, s, side="right") - 1)
+        k = min(max(k, 0), len(pts) - 2)
+        d = pts[k + 1] - pts[k]
+        seg_len = self._cum[k + 1] - self._cum[k]
+        xy = pts[k] + d * ((s - self._cum[k]) / seg_len)
+        return np.array([xy[0], xy[1], half_h]), float(np.arctan2(d[1], d[0]))
+
+    def mesh(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Room-frame triangle mesh at time ``t``: vertices (V, 3) float64, triangles (F, 3) int."""
+        center, yaw = self.pose(t)
+        if self.shape == "box":
+            verts, tris = _box_mesh(self.size)
+        else:
+            verts, tris = _capsule_mesh(self.size)
+        base = center - [0.0, 0.0, self.size[2] / 2.0]
+        return verts @ rot_z(yaw).T + base, tris
+
+    def to_dict(self) -> dict:
+        """JSON-ready representation (inverse of :meth:`from_dict`)."""
+        return {
+            "track_id": int(self.track_id),
+            "label": self.label,
+            "size": list(self.size),
+            "shape": self.shape,
+            "reflectivity": float(self.reflectivity),
+            "waypoints": [list(w) for w in self.waypoints],
+            "yaw": float(self.yaw),
+            "speed": float(self.speed),
+            "phase": float(self.phase),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> SceneObject:
+        """Build an object from :meth:`to_dict` output."""
+        return cls(
+            track_id=int(d["track_id"]),
+            label=str(d["label"]),
+            size=tuple(d["size"]),
+            shape=d.get("shape", "box"),
+            reflectivity=float(d.get("reflectivity", 0.5)),
+            waypoints=tuple(tuple(w) for w in d["waypoints"]),
+            yaw=float(d.get("yaw", 0.0)),
+            speed=float(d.get("speed", 0.0)),
+            phase=float(d.get("phase", 0.0)),
+        )
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A room, a sensor mount and the objects in it.
+
+    Parameters
+    ----------
+    room : Room
+    mount : Mount
+    objects : tuple of SceneObject
+    seed : int or None
+        Seed the scene was generated from (informative).
+    """
+
+    room: Room = field(default_factory=Room)
+    mount: Mount = field(default_factory=Mount)
+    objects: tuple[SceneObject, ...] = ()
+    seed: int | None = None
+
+    def boxes(self, t: float, frame: str = "lidar") -> list[Box3D]:
+        """Ground-truth boxes of every object at time ``t``.
+
+        Parameters
+        ----------
+        t : float
+            Scene time in seconds.
+        frame : {"lidar", "room"}
+            Frame of the returned boxes.
+
+        Returns
+        -------
+        list of Box3D
+            One per object, in :attr:`objects` order, ``label`` = class,
+            ``score`` = 1, ``track_id`` = the object's id.
+        """
+        if frame not in ("lidar", "room"):
+            raise WorkbenchError(f"Scene.boxes: frame must be 'lidar' or 'room', got {frame!r}")
+        T = self.mount.T_lidar_room if frame == "lidar" else np.eye(4)
+        dyaw = -self.mount.yaw if frame == "lidar" else 0.0
+        out = []
+        for obj in self.objects:
+            c, yaw = obj.pose(t)
+            c = transform_points(T, c[None])[0]
+            out.append(
+                Box3D(
+                    center=c,
+                    size=np.array(obj.size),
+                    yaw=_wrap(yaw + dyaw),
+                    label=obj.label,
+                    score=1.0,
+                    track_id=obj.track_id,
+                    frame=frame,
+                )
+            )
+        return out
+
+    def raycasting_scene(
+        self, t: float
+    ) -> tuple[o3d.t.geometry.RaycastingScene, np.ndarray, np.ndarray]:
+        """Open3D ray-casting scene of time ``t`` in the sensor frame.
+
+        Parameters
+        ----------
+        t : float
+            Scene time in seconds.
+
+        Returns
+        -------
+        scene : open3d.t.geometry.RaycastingScene
+            Floor, walls (and ceiling) plus every object at its pose at ``t``,
+            expressed in the sensor frame (rays start at the origin).
+        instance : (G,) int32 ndarray
+            Instance label of each geometry id: the object's ``track_id`` or
+            :data:`BACKGROUND`.
+        reflectivity : (G,) float64 ndarray
+            Diffuse reflectivity of each geometry id.
+        """
+        import open3d as o3d
+
+        T = self.mount.T_lidar_room
+        rc = o3d.t.geometry.RaycastingScene()
+        instance: list[int] = []
+        refl: list[float] = []
+
+        def add(verts: np.ndarray, tris: np.ndarray, label: int, r: float) -> None:
+            v = transform_points(T, verts).astype(np.float32)
+            gid = rc.add_triangles(
+                o3d.core.Tensor(v), o3d.core.Tensor(np.ascontiguousarray(tris, dtype=np.uint32))
+            )
+            if gid != len(instance):  # ids are sequential in Open3D; guard the lookup table
+                raise WorkbenchError(f"unexpected Open3D geometry id {gid}")
+            instance.append(label)
+            refl.append(r)
+
+        for verts, tris, r in _room_meshes(self.room):
+            add(verts, tris, BACKGROUND, r)
+        for obj in self.objects:
+            verts, tris = obj.mesh(t)
+            add(verts, tris, obj.track_id, obj.reflectivity)
+        return rc, np.array(instance, dtype=np.int32), np.array(refl, dtype=np.float64)
+
+    def to_dict(self) -> dict:
+        """JSON-ready description (what ``scene.json`` holds)."""
+        return {
+            "format": SCENE_FORMAT,
+            "seed": self.seed,
+            "frame": "room",
+            "room": {
+                "length": self.room.length,
+                "width": self.room.width,
+                "wall_height": self.room.wall_height,
+                "ceiling": self.room.ceiling,
+            },
+            "mount": {"xyz": list(self.mount.xyz), "yaw": self.mount.yaw},
+            "objects": [o.to_dict() for o in self.objects],
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Scene:
+        """Inverse of :meth:`to_dict`."""
+        if d.get("format", SCENE_FORMAT) != SCENE_FORMAT:
+            raise WorkbenchError(
+                f"scene: unsupported format {d.get('format')!r}, expected {SCENE_FORMAT!r}"
+            )
+        try:
+            return cls(
+                room=Room(**d["room"]),
+                mount=Mount(xyz=tuple(d["mount"]["xyz"]), yaw=d["mount"].get("yaw", 0.0)),
+                objects=tuple(SceneObject.from_dict(o) for o in d["objects"]),
+                seed=d.get("seed"),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise WorkbenchError(f"scene: malformed description ({exc!r})") from exc
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """Parameters of :func:`make_scene`.
+
+    Parameters
+    ----------
+    room : Room
+    mount : Mount
+    n_boxes, n_persons : int
+        Number of static crates and walking people.
+    box_size : (float, float)
+        Range of each crate extent (dx, dy, dz), metres.
+    person_height, person_width, person_depth : (float, float)
+        Ranges of the person box extents, metres.
+    person_speed : (float, float)
+        Range of walking speeds, m/s.
+    person_shape : {"capsule", "box"}
+    lane_size : (float, float)
+        Range of the side lengths of the axis-aligned area each person walks in.
+    view_half_angle_deg : float
+        Objects are placed in the horizontal wedge of this half-angle around the
+        sensor's x axis (smaller than the MID-70's 35.2 degrees so that they are
+        seen whole, not cut by the cone).
+    min_distance, max_distance : float
+        Range of forward distance / range from the sensor of every placed object.
+    clearance : float
+        Minimum gap between objects' areas and between objects and walls, metres.
+    """
+
+    room: Room = field(default_factory=Room)
+    mount: Mount = field(default_factory=Mount)
+    n_boxes: int = 8
+    n_persons: int = 3
+    box_size: tuple[float, float] = (0.4, 1.2)
+    person_height: tuple[float, float] = (1.6, 1.85)
+    person_width: tuple[float, float] = (0.45, 0.55)
+    person_depth: tuple[float, float] = (0.3, 0.4)
+    person_speed: tuple[float, float] = (0.5, 1.5)
+    person_shape: str = "capsule"
+    lane_size: tuple[float, float] = (2.0, 5.0)
+    view_half_angle_deg: float = 28.0
+    min_distance: float = 3.0
+    max_distance: float = 18.0
+    clearance: float = 0.3
+
+
+def make_scene(seed: int, config: SceneConfig | None = None) -> Scene:
+    """Generate a random scene deterministically from ``seed``.
+
+    Parameters
+    ----------
+    seed : int
+        Seed of the numpy Generator; the same seed gives the same scene.
+    config : SceneConfig, optional
+        Room, mount, object counts and size ranges.
+
+    Returns
+    -------
+    Scene
+        People first (track ids 0 .. n_persons-1), then crates.
+
+    Raises
+    ------
+    WorkbenchError
+        When the objects do not fit in the visible part of the room.
+
+    Examples
+    --------
+    >>> scene = make_scene(0)
+    >>> [o.label for o in scene.objects].count("person")
+    3
+    """
+    cfg = config or SceneConfig()
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0]))
+    for _ in range(_MAX_RESTARTS):  # greedy placement can paint itself into a corner: restart
+        objects = _place_all(rng, cfg)
+        if objects is not None:
+            break
+    else:
+        raise WorkbenchError(
+            f"make_scene: could not place {cfg.n_persons} persons and {cfg.n_boxes} boxes in the "
+            "visible part of the room; use fewer objects, a larger room or a wider view"
+        )
+    return Scene(room=cfg.room, mount=cfg.mount, objects=tuple(objects), seed=int(seed))
+
+
+# -- placement ---------------------------------------------------------------------------
+
+_MAX_TRIES = 300
+_MAX_RESTARTS = 50
+_SIGHT_PAD = 0.1
+
+
+def _place_all(rng: np.random.Generator, cfg: SceneConfig) -> list[SceneObject] | None:
+    """One greedy pass: people first, then crates; None when an object does not fit.
+
+    Every object's area (a crate's footprint box, the rectangle a person walks in)
+    keeps ``clearance`` from the others and the walls and lies in the view wedge.
+    A crate's centre is in plan-view line of sight of the sensor: no other crate
+    crosses the segment from the sensor to it (people may hide each other and
+    crates while they walk, which is what trackers must cope with).
+    """
+    reserved: list[np.ndarray] = []  # room-frame AABBs [x0, y0, x1, y1]
+    objects: list[SceneObject] = []
+    sensor_xy = np.array(cfg.mount.xyz[:2])
+    sightlines: list[np.ndarray] = []  # crate centres
+    box_areas: list[np.ndarray] = []  # crate AABBs
+    T_lidar_room = cfg.mount.T_lidar_room
+
+    def free(aabb: np.ndarray, is_box: bool) -> bool:
+        c = cfg.clearance
+        if not _aabb_visible(aabb, cfg, T_lidar_room):
+            return False
+        if any(
+            aabb[0] < b[2] + c and b[0] < aabb[2] + c and aabb[1] < b[3] + c and b[1] < aabb[3] + c
+            for b in reserved
+        ):
+            return False
+        if not is_box:
+            return True
+        centre = (aabb[:2] + aabb[2:]) / 2
+        return not (
+            any(_segment_hits_aabb(sensor_xy, q, aabb, _SIGHT_PAD) for q in sightlines)
+            or any(_segment_hits_aabb(sensor_xy, centre, b, _SIGHT_PAD) for b in box_areas)
+        )
+
+    for _ in range(cfg.n_persons):
+        obj = _place_person(rng, cfg, len(objects), free, reserved)
+        if obj is None:
+            return None
+        objects.append(obj)
+    for _ in range(cfg.n_boxes):
+        obj = _place_box(rng, cfg, len(objects), free, reserved)
+        if obj is None:
+            return None
+        objects.append(obj)
+        sightlines.append(np.array(obj.waypoints[0]))
+        box_areas.append(reserved[-1])
+    return objects
+
+
+def _aabb_visible(aabb: np.ndarray, cfg: SceneConfig, T_lidar_room: np.ndarray) -> bool:
+    """True when the room-frame AABB lies inside the room (with clearance) and the view wedge."""
+    corners = np.array(
+        [[aabb[0], aabb[1]], [aabb[2], aabb[1]], [aabb[2], aabb[3]], [aabb[0], aabb[3]]]
+    )
+    if not cfg.room.contains_xy(corners, cfg.clearance).all():
+        return False
+    local = corners @ T_lidar_room[:2, :2].T + T_lidar_room[:2, 3]
+    # the wedge, the half-plane and the disc are convex: corners inside => box inside
+    half = np.deg2rad(cfg.view_half_angle_deg)
+    return bool(
+        (local[:, 0] >= cfg.min_distance).all()
+        and (np.hypot(local[:, 0], local[:, 1]) <= cfg.max_distance).all()
+        and (np.abs(np.arctan2(local[:, 1], local[:, 0])) <= half).all()
+    )
+
+
+def _segment_hits_aabb(p0: np.ndarray, p1: np.ndarray, aabb: np.ndarray, pad: float) -> bool:
+    """True when the 2D segment p0-p1 meets the AABB [x0, y0, x1, y1] grown by ``pad`` (slab test)."""
+    lo, hi = aabb[:2] - pad, aabb[2:] + pad
+    d = p1 - p0
+    t0, t1 = 0.0, 1.0
+    for k in range(2):
+        if abs(d[k]) < 1e-12:
+            if p0[k] < lo[k] or p0[k] > hi[k]:
+                return False
+            continue
+        a, b = (lo[k] - p0[k]) / d[k], (hi[k] - p0[k]) / d[k]
+        t0, t1 = max(t0, min(a, b)), min(t1, max(a, b))
+        if t0 > t1:
+            return False
+    return True
+
+
+def _random_xy(rng: np.random.Generator, cfg: SceneConfig) -> np.ndarray:
+    """A room-frame point in the view wedge (uniform over the wedge's bounding box)."""
+    half = np.deg2rad(cfg.view_half_angle_deg)
+    r = cfg.max_distance
+    local = np.array(
+        [rng.uniform(cfg.min_distance, r), rng.uniform(-r * np.sin(half), r * np.sin(half)), 0.0]
+    )
+    return transform_points(cfg.mount.T_room_lidar, local[None])[0, :2]
+
+
+def _place_person(rng, cfg: SceneConfig, track_id: int, free, reserved) -> SceneObject | None:
+    size = (
+        rng.uniform(*cfg.person_depth),
+        rng.uniform(*cfg.person_width),
+        rng.uniform(*cfg.person_height),
+    )
+    radius = float(np.hypot(size[0], size[1]) / 2.0)
+    speed = float(rng.uniform(*cfg.person_speed))
+    refl = float(rng.uniform(0.15, 0.45))
+    for _ in range(_MAX_TRIES):
+        c = _random_xy(rng, cfg)
+        lx, ly = rng.uniform(*cfg.lane_size, size=2)
+        lane = np.array([c[0] - lx / 2, c[1] - ly / 2, c[0] + lx / 2, c[1] + ly / 2])
+        if not free(lane, False):
+            continue
+        inner = lane + [radius, radius, -radius, -radius]
+        if inner[2] - inner[0] < 0.5 or inner[3] - inner[1] < 0.5:
+            continue
+        n_wp = int(rng.integers(3, 6))
+        wps = rng.uniform(inner[:2], inner[2:], size=(n_wp, 2))
+        seg = np.hypot(*np.diff(np.vstack([wps, wps[:1]]), axis=0).T)
+        if seg.min() < 0.8:
+            continue
+        reserved.append(lane)
+        return SceneObject(
+            track_id=track_id,
+            label="person",
+            size=size,
+            shape=cfg.person_shape,
+            reflectivity=refl,
+            waypoints=tuple(map(tuple, wps)),
+            speed=speed,
+            phase=float(rng.uniform(0.0, seg.sum())),
+        )
+    return None
+
+
+def _place_box(rng, cfg: SceneConfig, track_id: int, free, reserved) -> SceneObject | None:
+    size = tuple(float(v) for v in rng.uniform(*cfg.box_size, size=3))
+    refl = float(rng.uniform(0.3, 0.85))
+    for _ in range(_MAX_TRIES):
+        c = _random_xy(rng, cfg)
+        yaw = float(rng.uniform(-np.pi / 2, np.pi / 2))
+        foot = _box_footprint(c, size[:2], yaw)
+        aabb = np.r_[foot.min(axis=0), foot.max(axis=0)]
+        if not free(aabb, True):
+            continue
+        reserved.append(aabb)
+        return SceneObject(
+            track_id=track_id,
+            label="box",
+            size=size,
+            shape="box",
+            reflectivity=refl,
+            waypoints=((float(c[0]), float(c[1])),),
+            yaw=yaw,
+        )
+    return None
+
+
+def _box_footprint(c: np.ndarray, size_xy, yaw: float) -> np.ndarray:
+    dx, dy = size_xy[0] / 2, size_xy[1] / 2
+    local = np.array([[dx, dy], [-dx, dy], [-dx, -dy], [dx, -dy]])
+    return local @ rot_z(yaw)[:2, :2].T + c
+
+
+def _wrap(a: float) -> float:
+    """Angle wrapped to [-pi, pi)."""
+    return float((a + np.pi) % (2 * np.pi) - np.pi)
+
+
+# -- meshes ------------------------------------------------------------------------------
+
+_BOX_TRIS = np.array(
+    [
+        [0, 2, 1], [0, 3, 2],  # bottom (z = 0)
+        [4, 5, 6], [4, 6, 7],  # top
+        [0, 1, 5], [0, 5, 4],  # -y
+        [1, 2, 6], [1, 6, 5],  # +x
+        [2, 3, 7], [2, 7, 6],  # +y
+        [3, 0, 4], [3, 4, 7],  # -x
+    ]
+)  # fmt: skip
+
+
+def _box_mesh(size) -> tuple[np.ndarray, np.ndarray]:
+    """Cuboid with its footprint centred at the origin, z from 0 to size[2]."""
+    dx, dy, dz = size[0] / 2, size[1] / 2, size[2]
+    v = np.array(
+        [[-dx, -dy, 0], [dx, -dy, 0], [dx, dy, 0], [-dx, dy, 0],
+         [-dx, -dy, dz], [dx, -dy, dz], [dx, dy, dz], [-dx, dy, dz]],
+        dtype=np.float64,
+    )  # fmt: skip
+    return v, _BOX_TRIS
+
+
+def _capsule_mesh(size, sides: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """Elliptic cylinder with a domed top, inscribed in the box ``size`` (z from 0 up)."""
+    a, b, h = size[0] / 2, size[1] / 2, size[2]
+    rings = [(0.0, 1.0), (0.8 * h, 1.0), (0.87 * h, 0.9), (0.94 * h, 0.65), (0.985 * h, 0.3)]
+    ang = 2 * np.pi * np.arange(sides) / sides
+    verts = [np.c_[s * a * np.cos(ang), s * b * np.sin(ang), np.full(sides, z)] for z, s in rings]
+    v = np.vstack(verts + [np.array([[0.0, 0.0, 0.0], [0.0, 0.0, h]])])
+    bottom, top = len(v) - 2, len(v) - 1
+    tris = []
+    j = np.arange(sides)
+    jn = (j + 1) % sides
+    for r in range(len(rings) - 1):
+        lo, hi = r * sides, (r + 1) * sides
+        tris.append(np.c_[lo + j, lo + jn, hi + jn])
+        tris.append(np.c_[lo + j, hi + jn, hi + j])
+    last = (len(rings) - 1) * sides
+    tris.append(np.c_[last + j, last + jn, np.full(sides, top)])
+    tris.append(np.c_[jn, j, np.full(sides, bottom)])
+    return v, np.vstack(tris)
+
+
+def _room_meshes(room: Room) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """Floor, the four walls (and the ceiling) as (vertices, triangles, reflectivity) quads."""
+    L, hw, H = room.length, room.width / 2, room.wall_height
+    quad = np.array([[0, 1, 2], [0, 2, 3]])
+    m = 1.0  # floor and ceiling overhang the walls so that no ray slips through a corner
+    quads = [
+        np.array([[-m, -hw - m, 0], [L + m, -hw - m, 0], [L + m, hw + m, 0], [-m, hw + m, 0]]),
+        np.array([[0, -hw, 0], [0, hw, 0], [0, hw, H], [0, -hw, H]]),
+        np.array([[L, -hw, 0], [L, hw, 0], [L, hw, H], [L, -hw, H]]),
+        np.array([[0, -hw, 0], [L, -hw, 0], [L, -hw, H], [0, -hw, H]]),
+        np.array([[0, hw, 0], [L, hw, 0], [L, hw, H], [0, hw, H]]),
+    ]
+    if room.ceiling:
+        quads.append(
+            np.array([[-m, -hw - m, H], [L + m, -hw - m, H], [L + m, hw + m, H], [-m, hw + m, H]])
+        )
+    refl = [_FLOOR_REFLECTIVITY] + [_WALL_REFLECTIVITY] * (len(quads) - 1)
+    return [(q.astype(np.float64), quad, r) for q, r in zip(quads, refl, strict=True)]
