@@ -37,7 +37,6 @@ import json
 import os
 import re
 import shutil
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,6 +45,7 @@ import numpy as np
 
 from ..errors import DataMissingError, WorkbenchError
 from ..types import Box3D, Cloud
+from .atomic import atomic_write_bytes
 from .pcd import read_pcd, write_pcd
 
 __all__ = [
@@ -488,7 +488,7 @@ class RecordingWriter:
                 raise WorkbenchError(f"labels: expected shape ({len(cloud)},), got {lab.shape}")
             (self.staging / GT_DIR).mkdir(exist_ok=True)
             path = self.staging / GT_DIR / labels_name(n)
-            _atomic_write(path, _npy_bytes(lab.astype(np.int32)))
+            atomic_write_bytes(path, _npy_bytes(lab.astype(np.int32)))
             entry["labels"] = f"{GT_DIR}/{labels_name(n)}"
             self._has_gt = True
         if boxes is not None:
@@ -507,7 +507,7 @@ class RecordingWriter:
 
     def write_json(self, name: str, obj: object) -> None:
         """Write an extra JSON file (e.g. ``scene.json``) at the recording's top level."""
-        _atomic_write(self.staging / name, (json.dumps(obj, indent=1) + "\n").encode())
+        atomic_write_bytes(self.staging / name, (json.dumps(obj, indent=1) + "\n").encode())
 
     def finish(self, meta: dict | None = None) -> Path:
         """Write ``timestamps.csv`` (and ``ground_truth.json``), then publish the folder.
@@ -526,10 +526,10 @@ class RecordingWriter:
         """
         if self._done:
             return self.out_dir
-        _atomic_write(self.staging / PCL_DIR / TIMESTAMPS, format_timestamps(self._rows).encode())
+        atomic_write_bytes(self.staging / PCL_DIR / TIMESTAMPS, format_timestamps(self._rows).encode())
         if meta is not None or self._has_gt:
             head = {"format": GROUND_TRUTH_FORMAT, "frame": "lidar", **(meta or {})}
-            _atomic_write(self.staging / GROUND_TRUTH, _ground_truth_text(head, self._gt).encode())
+            atomic_write_bytes(self.staging / GROUND_TRUTH, _ground_truth_text(head, self._gt).encode())
         trash = None
         if self.out_dir.exists():
             trash = self.out_dir.parent / f".{self.out_dir.name}.old"
@@ -553,25 +553,6 @@ def _ground_truth_text(head: dict, frames: list[dict]) -> str:
     lines = [f"{json.dumps(k)}: {json.dumps(v)}" for k, v in head.items()]
     body = ",\n".join(json.dumps(f) for f in frames)
     return "{\n" + ",\n".join(lines) + ',\n"frames": [\n' + body + "\n]\n}\n"
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to a temporary file beside ``path`` and rename it over ``path``.
-
-    The file gets the usual permissions (0666 minus the umask), unlike mkstemp's 0600.
-    """
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _npy_bytes(arr: np.ndarray) -> bytes:
