@@ -211,11 +211,11 @@ def evaluate_chain(
     for i in tqdm(idx, desc="lidar chain", disable=not progress, unit="frame"):
         res = run_lidar_chain(recording.cloud(i), pre, clu)
         gt = recording.ground_truth(i)
-        ev = evaluate_frame(
-            res.boxes, gt, iou_threshold,
-            ignore_mask(recording.gt_points(i), min_gt_points),
-        )
-        out.append(ChainFrame(i, dict(res.stages), dict(res.ms), list(res.boxes), gt, ev))
+        boxes = res.clusters.boxes
+        ev = evaluate_frame(boxes, gt, iou_threshold,
+                            ignore_mask(recording.gt_points(i), min_gt_points))
+        ms = {**res.pre.ms, **res.clusters.ms}
+        out.append(ChainFrame(i, dict(res.pre.stages), ms, list(boxes), gt, ev))
     summary = summarize([f.eval for f in out])
     summary["frames"] = len(out)
     keys = dict.fromkeys(k for f in out for k in f.ms)  # stage order, first seen first

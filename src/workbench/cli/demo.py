@@ -74,8 +74,8 @@ def run(args: argparse.Namespace) -> int:
         for ax, f in zip(axes[0], shown, strict=True):
             cloud = rec.cloud(f.index)
             plot_bev(cloud.points, f.boxes, f.gt, f.eval.pred_status(), f.eval.gt_status(),
-                     ax=ax, title=f"frame {f.index}: F1 counts tp {f.eval.tp} "
-                     f"fp {f.eval.fp} fn {f.eval.fn}")
+                     ax=ax, title=f"frame {f.index}: tp {f.eval.tp}, fp {f.eval.fp}, "
+                     f"fn {f.eval.fn} (BEV IoU >= {args.iou})")
         fig.tight_layout()
         tmp = out / ".bev.png.tmp.png"
         fig.savefig(tmp, dpi=110)

@@ -292,6 +292,12 @@ class Recording:
         except (KeyError, TypeError, ValueError) as exc:
             raise WorkbenchError(f"{path}: a frame entry has no integer 'index' ({exc!r})") from exc
 
+    def __repr__(self) -> str:
+        lidar = self.meta.get("lidar") if isinstance(self.meta, dict) else None
+        gt = "with ground truth" if self.has_ground_truth else "no ground truth"
+        return (f"Recording({str(self.root)!r}: {len(self)} frames"
+                f"{', ' + lidar if lidar else ''}, {gt})")
+
     def __len__(self) -> int:
         return len(self.frames)
 

@@ -75,6 +75,7 @@ class LidarTuner:
         self.min_gt_points = min_gt_points
         self._pre_cache: dict = {}
         self.last = None  # (PreprocessResult, ClusterResult, FrameEval) of the shown frame
+        self.last_sweep = None  # Figure of the last sweep run from the button
 
         self.frame = w.IntSlider(value=0, min=0, max=max(len(recording) - 1, 0),
                                  description="frame", continuous_update=False)
@@ -98,7 +99,7 @@ class LidarTuner:
             wid.observe(lambda ch, n=name: self._on_param("pre", n, ch["new"]), names="value")
         for name, wid in self.clu_widgets.items():
             wid.observe(lambda ch, n=name: self._on_param("clu", n, ch["new"]), names="value")
-        self.sweep_button.on_click(lambda _: self.show_sweep())
+        self.sweep_button.on_click(lambda _: self._on_sweep())
         self.export_button.on_click(lambda _: self._on_export())
 
         controls = w.Accordion(children=[
@@ -182,21 +183,27 @@ class LidarTuner:
         clouds = [self._preprocessed(i).cloud for i in idx]
         gts = [self.recording.ground_truth(i) for i in idx]
         ign = [self._ignore(i) for i in idx]
-        return sweep_clustering(clouds, gts, replace(self.clu, OBB=True), "step", steps,
-                                self.iou_threshold, ign, repeat=repeat, progress=True)
+        res = sweep_clustering(clouds, gts, replace(self.clu, OBB=True), "step", steps,
+                               self.iou_threshold, ign, repeat=repeat, progress=True)
+        res["frames"] = idx
+        return res
 
-    def show_sweep(self, steps=None, frames=None) -> dict[str, list[float]]:
-        """Run :meth:`sweep_step` and plot it under the panel."""
+    def sweep_figure(self, steps=None, frames=None, repeat: int = 3):
+        """Run :meth:`sweep_step` and return its plot (a matplotlib Figure)."""
+        res = self.sweep_step(steps, frames, repeat)
+        fig, ax = plt.subplots(figsize=(7, 4))
+        plot_sweep(res["value"], {"F1": res["f1"], "mean IoU": res["mean_iou"],
+                                  "box fitting (ms/frame)": res["boxes_ms"]},
+                   "OBB step (degrees)", time_key="box fitting (ms/frame)", ax=ax)
+        ax.set_title(f"OBB step sweep on {len(res['frames'])} frames")
+        plt.close(fig)
+        return fig
+
+    def _on_sweep(self) -> None:
         with self.sweep_view:
             self.sweep_view.clear_output(wait=True)
-            res = self.sweep_step(steps, frames)
-            fig, ax = plt.subplots(figsize=(7, 4))
-            plot_sweep(res["value"], {"F1": res["f1"], "mean IoU": res["mean_iou"],
-                                      "box fitting (ms/frame)": res["boxes_ms"]},
-                       "OBB step (degrees)", time_key="box fitting (ms/frame)", ax=ax)
-            display(fig)
-            plt.close(fig)
-        return res
+            self.last_sweep = self.sweep_figure()
+            display(self.last_sweep)
 
     def export(self, path: str | Path) -> Path:
         """Write the params file with the tuned values (everything else kept byte for byte)."""

@@ -128,9 +128,14 @@ def plot_sweep(
 def plot_stages(clouds: dict, max_points: int = 20000, extent=None):
     """One bird's-eye panel per preprocessing stage (``PreprocessResult.clouds``).
 
-    Returns the matplotlib Figure; each panel's title gives the stage and its point count.
+    All panels share the extent of the first cloud unless ``extent`` is given. Returns the
+    matplotlib Figure; each panel's title gives the stage and its point count.
     """
     names = list(clouds)
+    if extent is None and names and len(clouds[names[0]].points):
+        first = np.asarray(clouds[names[0]].points)
+        lo, hi = np.nanmin(first[:, :2], axis=0), np.nanmax(first[:, :2], axis=0)
+        extent = (lo[0] - 0.5, hi[0] + 0.5, lo[1] - 0.5, hi[1] + 0.5)
     fig, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 4), squeeze=False)
     for ax, name in zip(axes[0], names, strict=True):
         pts = np.asarray(clouds[name].points)
