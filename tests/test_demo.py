@@ -1,0 +1,59 @@
+"""`workbench demo`: generates the scenario when missing, scores the chain, writes results."""
+
+import json
+
+import pytest
+
+from workbench.cli import main
+from workbench.sample import SAMPLE_SCENARIO, sample_params_path
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("demo")
+    data, out = root / "scene", root / "out"
+    rc = main(["demo", "--data", str(data), "--out", str(out), "--no-progress"])
+    return rc, data, out
+
+
+def test_demo_writes_every_result(demo_run, capsys):
+    rc, data, out = demo_run
+    assert rc == 0
+    assert (data / "pcl" / "pcl000000.pcd").exists()  # generated because it was missing
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("frames", "precision", "recall", "f1", "mean_iou", "ms"):
+        assert key in summary
+    assert summary["frames"] == SAMPLE_SCENARIO["frames"]
+    assert set(summary["ms"]) == {"crop", "floor", "voxel", "cluster", "boxes"}
+    assert (out / "params.yaml").read_bytes() == sample_params_path().read_bytes()
+    assert len(list((out / "detections").glob("frame*.json"))) == SAMPLE_SCENARIO["frames"]
+    assert (out / "bev.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_demo_counts_agree_with_the_ground_truth_file(demo_run):
+    _, data, out = demo_run
+    gt = json.loads((data / "ground_truth.json").read_text())
+    summary = json.loads((out / "summary.json").read_text())
+    # every object hit by >= 10 points is either found or missed, never both or neither
+    visible = sum(1 for f in gt["frames"] for b in f["boxes"] if b["n_points"] >= 10)
+    assert summary["tp"] + summary["fn"] == visible
+    n_boxes = sum(len(json.loads(p.read_text())["boxes"])
+                  for p in (out / "detections").glob("frame*.json"))
+    ignored = sum(1 for p in (out / "detections").glob("frame*.json")
+                  for b in json.loads(p.read_text())["boxes"] if b["status"] == "ignored")
+    assert summary["tp"] + summary["fp"] + ignored == n_boxes
+    p, r = summary["precision"], summary["recall"]
+    assert summary["f1"] == pytest.approx(2 * p * r / (p + r))
+
+
+def test_demo_with_a_bad_params_file_fails_cleanly(tmp_path, demo_run, capsys):
+    _, data, _ = demo_run
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(sample_params_path().read_text().replace("step: 30", "step: 30.5"))
+    out = tmp_path / "out"
+    rc = main(["demo", "--data", str(data), "--params", str(bad), "--out", str(out),
+               "--no-progress"])
+    assert rc == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "clustering_node.step" in err[0] and "expected int" in err[0]
+    assert not out.exists()
