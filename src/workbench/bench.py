@@ -1,0 +1,276 @@
+"""Benchmark of the LiDAR stages against PCL itself (Debian's ``pcl-tools``).
+
+What is measured, per simulated frame (a 64-beam ``hdl64`` revolution of
+about 130k points and a ``mid70`` frame, seed 0, frame 0, written as binary
+PCD files), with the deployed values (``launch_params.yaml``, ``loki_1``):
+
+* ``crop``: :func:`~workbench.lidar.crop_box` on the whole frame (ours only),
+* ``floor``: :func:`~workbench.lidar.remove_floor` on the whole frame (ours only),
+* ``voxel``: :func:`~workbench.lidar.voxel_grid` on the whole frame, leaf
+  0.025 m, averaging every field like PCL; against ``pcl_voxel_grid`` on the
+  same file,
+* ``cluster``: :func:`~workbench.lidar.euclidean_clusters` on *our voxelized
+  frame* (the cloud the clustering gets), tolerance 0.2 m, sizes 30..5000;
+  against ``pcl_cluster_extraction`` on that same cloud written as a PCD,
+* ``boxes``: :func:`~workbench.lidar.fit_boxes` (OBB, step 30) on our clusters
+  (ours only).
+
+The crop is not applied before the voxel grid and the clustering here, so
+that these two stages run on a full frame (the cropped frame has ~10k
+points). Our time is the median over ``repeat`` runs of the stage alone
+(``time.perf_counter``, no I/O); PCL's is the median of the compute time
+each tool prints (``[done, X ms : ...]``) over ``repeat`` runs. The point and
+cluster counts of both are reported too: they must agree.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import statistics
+import subprocess
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from tqdm.auto import tqdm
+
+from .errors import WorkbenchError
+from .lidar import crop_box, euclidean_clusters, fit_boxes, remove_floor, voxel_grid
+from .types import Cloud
+
+__all__ = ["BENCH_PARAMS", "format_table", "parse_pcl_ms", "run_lidar_bench"]
+
+#: The deployed values (launch_params.yaml, loki_1) the benchmark uses.
+BENCH_PARAMS = {
+    "crop_min": (0.1, -10.0, -0.2),
+    "crop_max": (25.0, 10.0, 2.0),
+    "floor_distance": 0.1,
+    "leaf": 0.025,
+    "cluster_tolerance": 0.2,
+    "min_cluster_size": 30,
+    "max_cluster_size": 5000,
+    "OBB": True,
+    "step": 30,
+}
+
+_DONE = r"\[done, ([0-9.eE+-]+) ms : (\d+) {what}\]"
+
+
+def parse_pcl_ms(output: str, what: str) -> tuple[float, int]:
+    """Compute time and count a pcl-tools binary printed.
+
+    Parameters
+    ----------
+    output : str
+        The tool's stdout and stderr.
+    what : {"points", "clusters"}
+        ``points`` for ``pcl_voxel_grid`` (the line after ``Computing``),
+        ``clusters`` for ``pcl_cluster_extraction``.
+
+    Returns
+    -------
+    ms : float
+        The compute time the tool reports.
+    count : int
+        The number of output points or clusters.
+
+    Examples
+    --------
+    >>> parse_pcl_ms("> Loading a.pcd [done, 3 ms : 9 points]\\n> Computing [done, 0.143 ms : 103 points]", "points")
+    (0.143, 103)
+    """
+    if what == "points":
+        m = re.search(r"Computing\s*" + _DONE.format(what="points"), output)
+    else:
+        m = re.search(_DONE.format(what="clusters"), output)
+    if m is None:
+        raise WorkbenchError(
+            f"could not find PCL's compute time ({what}) in its output: {output[-300:]!r}"
+        )
+    return float(m.group(1)), int(m.group(2))
+
+
+def _median_ms(fn: Callable[[], object], repeat: int, bar: tqdm) -> tuple[float, object]:
+    times, out = [], None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append((time.perf_counter() - t0) * 1e3)
+        bar.update(1)
+    return statistics.median(times), out
+
+
+def _pcl_median(cmd: list[str], what: str, repeat: int, bar: tqdm) -> tuple[float, int]:
+    times, count = [], 0
+    for _ in range(repeat):
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+        if proc.returncode != 0:
+            raise WorkbenchError(
+                f"{cmd[0]} failed ({proc.returncode}): {proc.stderr.strip()[-300:]}"
+            )
+        ms, count = parse_pcl_ms(proc.stdout + "\n" + proc.stderr, what)
+        times.append(ms)
+        bar.update(1)
+    return statistics.median(times), count
+
+
+def _frame(lidar: str, seed: int, workdir: Path) -> Cloud:
+    from .io.recording import Recording
+    from .sim import simulate
+
+    rec = Recording.open(simulate(workdir / f"sim_{lidar}", 1, seed, lidar=lidar, progress=False))
+    return rec.cloud(0)
+
+
+def _stage(ours: float, pcl: float | None, points: int, pcl_points: int | None = None) -> dict:
+    return {
+        "ours_ms": round(ours, 3),
+        "pcl_ms": None if pcl is None else round(pcl, 3),
+        "ratio": None if pcl is None or pcl <= 0 else round(ours / pcl, 3),
+        "count": int(points),
+        "pcl_count": None if pcl_points is None else int(pcl_points),
+    }
+
+
+def run_lidar_bench(
+    repeat: int = 7,
+    *,
+    lidars: Sequence[str] = ("hdl64", "mid70"),
+    seed: int = 0,
+    progress: bool = True,
+    use_pcl: bool = True,
+) -> dict:
+    """Time our LiDAR stages and PCL's on simulated frames.
+
+    Parameters
+    ----------
+    repeat : int
+        Runs per stage (medians are reported), >= 1.
+    lidars : sequence of str
+        Simulated sensors, one frame each.
+    seed : int
+        Simulation seed.
+    progress : bool
+        Show a tqdm progress bar.
+    use_pcl : bool
+        Run pcl-tools when installed (False: our times only).
+
+    Returns
+    -------
+    dict
+        ``{"repeat", "pcl_available", "params", "notes", "frames": [{"lidar",
+        "points", "stages": {stage: {"ours_ms", "pcl_ms", "ratio", "count",
+        "pcl_count"}}}]}``; ``count`` is points after the stage, clusters for
+        ``cluster`` and boxes for ``boxes``.
+    """
+    from .io.pcd import write_pcd
+
+    repeat = int(repeat)
+    if repeat < 1:
+        raise WorkbenchError(f"bench: --repeat must be >= 1, got {repeat}")
+    tools = {name: shutil.which(name) for name in ("pcl_voxel_grid", "pcl_cluster_extraction")}
+    have_pcl = use_pcl and all(tools.values())
+    notes = []
+    if use_pcl and not have_pcl:
+        missing = ", ".join(k for k, v in tools.items() if v is None)
+        notes.append(f"pcl-tools not installed ({missing} missing): our times only")
+    P = BENCH_PARAMS
+    per_frame = repeat * (5 + (2 if have_pcl else 0))
+    frames = []
+    with (
+        tempfile.TemporaryDirectory(prefix="workbench-bench-") as tmp,
+        tqdm(
+            total=per_frame * len(lidars), desc="bench lidar", unit="run", disable=not progress
+        ) as bar,
+    ):
+        work = Path(tmp)
+        for lidar in lidars:
+            bar.set_postfix_str(lidar)
+            cloud = _frame(lidar, seed, work)
+            pts = cloud.points
+            raw = work / f"{lidar}.pcd"
+            write_pcd(raw, cloud, encoding="binary")
+            stages = {}
+            ms, mask = _median_ms(
+                lambda p=pts: crop_box(p, P["crop_min"], P["crop_max"]), repeat, bar
+            )
+            stages["crop"] = _stage(ms, None, int(mask.sum()))
+            ms, (keep, _) = _median_ms(
+                lambda p=pts: remove_floor(p, P["floor_distance"], seed=0), repeat, bar
+            )
+            stages["floor"] = _stage(ms, None, int(keep.sum()))
+            ms, (centroids, extra) = _median_ms(
+                lambda c=cloud: voxel_grid(c.points, P["leaf"], c.fields), repeat, bar
+            )
+            pcl_ms = pcl_n = None
+            if have_pcl:
+                cmd = [tools["pcl_voxel_grid"], str(raw), str(work / f"{lidar}_voxel.pcd"),
+                       "-leaf", f"{P['leaf']},{P['leaf']},{P['leaf']}"]  # fmt: skip
+                pcl_ms, pcl_n = _pcl_median(cmd, "points", repeat, bar)
+            stages["voxel"] = _stage(ms, pcl_ms, len(centroids), pcl_n)
+            voxelized = Cloud(centroids, extra, frame=cloud.frame)
+            vox_file = work / f"{lidar}_voxelized.pcd"
+            write_pcd(vox_file, Cloud(centroids), encoding="binary")
+            tol, lo, hi = P["cluster_tolerance"], P["min_cluster_size"], P["max_cluster_size"]
+            ms, clusters = _median_ms(
+                lambda c=voxelized, t=tol, a=lo, b=hi: euclidean_clusters(c.points, t, a, b),
+                repeat,
+                bar,
+            )
+            pcl_ms = pcl_n = None
+            if have_pcl:
+                out_dir = work / f"{lidar}_clusters"
+                out_dir.mkdir()
+                cmd = [tools["pcl_cluster_extraction"], str(vox_file), str(out_dir / "c.pcd"),
+                       "-tolerance", repr(tol), "-min", str(lo), "-max", str(hi)]  # fmt: skip
+                pcl_ms, pcl_n = _pcl_median(cmd, "clusters", repeat, bar)
+            stages["cluster"] = _stage(ms, pcl_ms, len(clusters), pcl_n)
+            ms, boxes = _median_ms(
+                lambda c=voxelized, cl=clusters: fit_boxes(c.points, cl, P["OBB"], P["step"]),
+                repeat,
+                bar,
+            )
+            stages["boxes"] = _stage(ms, None, len(boxes))
+            frames.append({"lidar": lidar, "points": len(cloud), "stages": stages})
+    return {
+        "repeat": repeat,
+        "pcl_available": have_pcl,
+        "params": {k: list(v) if isinstance(v, tuple) else v for k, v in P.items()},
+        "notes": notes,
+        "frames": frames,
+    }
+
+
+def format_table(result: dict) -> str:
+    """A text table of :func:`run_lidar_bench`'s result.
+
+    Parameters
+    ----------
+    result : dict
+        As returned by :func:`run_lidar_bench`.
+
+    Returns
+    -------
+    str
+        One row per frame and stage: our median ms, PCL's, the ratio and the
+        counts (points; clusters for ``cluster``).
+    """
+    head = f"{'frame':<7} {'stage':<8} {'ours ms':>9} {'PCL ms':>9} {'ratio':>6} {'count':>8} {'PCL count':>10}"
+    lines = [head, "-" * len(head)]
+    for fr in result["frames"]:
+        for stage, s in fr["stages"].items():
+            pcl = "" if s["pcl_ms"] is None else f"{s['pcl_ms']:9.2f}"
+            ratio = "" if s["ratio"] is None else f"{s['ratio']:6.2f}"
+            pc = "" if s["pcl_count"] is None else str(s["pcl_count"])
+            lines.append(
+                f"{fr['lidar']:<7} {stage:<8} {s['ours_ms']:9.2f} {pcl:>9} {ratio:>6} {s['count']:>8} {pc:>10}"
+            )
+    lines.append(
+        f"medians of {result['repeat']} runs; input points: "
+        + ", ".join(f"{fr['lidar']} {fr['points']}" for fr in result["frames"])
+        + "; cluster = clusters on our voxelized frame (PCL on the same cloud)"
+    )
+    lines.extend(f"note: {n}" for n in result["notes"])
+    return "\n".join(lines)

@@ -1,0 +1,47 @@
+"""``workbench bench lidar``: time the LiDAR stages against PCL's own tools.
+
+    workbench bench lidar [--repeat 7] [--json] [--out FILE]
+
+Prints, per simulated frame (hdl64, mid70) and stage, our median compute
+time, PCL's median reported compute time and their ratio (see
+:mod:`workbench.bench` for exactly what runs on which cloud).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+__all__ = ["register", "run"]
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``bench`` sub-command."""
+    p = subparsers.add_parser(
+        "bench",
+        help="benchmark a group of stages against the reference implementation",
+        description="Benchmark the workbench's stages; medians of repeated runs and the "
+        "ratio to the reference measured in the same run.",
+    )
+    p.add_argument("target", choices=["lidar"], help="what to benchmark")
+    p.add_argument("--repeat", type=int, default=7, help="runs per stage (default 7)")
+    p.add_argument("--seed", type=int, default=0, help="simulation seed (default 0)")
+    p.add_argument("--no-pcl", action="store_true", help="do not run pcl-tools")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--out", default=None, help="also write the JSON result to this file")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``workbench bench``; returns the exit code."""
+    from ..bench import format_table, run_lidar_bench
+    from ..io.atomic import atomic_write_json
+
+    result = run_lidar_bench(
+        args.repeat, seed=args.seed, progress=not args.quiet, use_pcl=not args.no_pcl
+    )
+    if args.out:
+        atomic_write_json(args.out, result)
+    print(json.dumps(result, indent=2) if args.json else format_table(result))
+    return 0
