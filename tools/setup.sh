@@ -55,8 +55,13 @@ if [ ! -f "$stamp" ] || [ requirements.lock -nt "$stamp" ] || [ pyproject.toml -
     "$PYTHON" -m venv .venv
   fi
   echo "setup: installing pinned dependencies into .venv (requirements.lock)"
-  .venv/bin/python -m pip install -q --disable-pip-version-check -r requirements.lock
-  .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps -e .
+  # (this machine's pip config may add find-links folders that do not exist: hide that noise)
+  quiet_pip() {
+    .venv/bin/python -m pip install -q --disable-pip-version-check "$@" 2>&1 \
+      | { grep -v "^WARNING: Location 'file://" || true; }
+  }
+  quiet_pip -r requirements.lock
+  quiet_pip --no-deps -e .
   .venv/bin/python -m ipykernel install --sys-prefix --name python3 >/dev/null
   touch "$stamp"
 fi

@@ -93,7 +93,9 @@ def parse_pcl_ms(output: str, what: str) -> tuple[float, int]:
 
 
 def _median_ms(fn: Callable[[], object], repeat: int, bar: tqdm) -> tuple[float, object]:
-    times, out = [], None
+    # one untimed call first: a deployed node runs warm, on a stream of clouds
+    out = fn()
+    times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
         out = fn()

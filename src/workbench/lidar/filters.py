@@ -352,10 +352,13 @@ def voxel_grid(
     starts = np.flatnonzero(first)
     counts = np.diff(np.append(starts, len(order)))
     good = pts if finite.all() else pts[finite]
-    sums = np.add.reduceat(good[order].astype(np.float64), starts, axis=0)
-    centroids = (sums / counts[:, None]).astype(pts.dtype)
     inverse = np.empty(len(order), dtype=np.int64)
     inverse[order] = np.cumsum(first) - 1
+    m = len(starts)
+    # per-column weighted bincount: no gathered (N, 3) copy, sums in float64
+    centroids = np.empty((m, 3), dtype=pts.dtype)
+    for k in range(3):
+        centroids[:, k] = np.bincount(inverse, good[:, k], m) / counts
     extra = {
         name: _average_field(np.asarray(val)[finite], inverse, counts.astype(np.float64), name)
         for name, val in fields.items()
