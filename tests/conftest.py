@@ -17,6 +17,20 @@ from workbench.io.shared import shared_data_dir
 
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 
+#: Every cloud of ../shared/data/pcl (listed, so that a missing one is noticed).
+SHARED_PCL_CLOUDS = [
+    "bun0.pcd",
+    "bunny.pcd",
+    "car6.pcd",
+    "colored_cloud.pcd",
+    "lamppost.pcd",
+    "milk.pcd",
+    "min_cut_segmentation_tutorial.pcd",
+    "sac_plane_test.pcd",
+    "table_scene_lms400_downsampled.pcd",
+    "table_scene_mug_stereo_textured.pcd",
+]
+
 
 def _missing(what: str) -> None:
     if IN_CI:

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SHARED_PCL_CLOUDS
 from scipy.spatial import cKDTree
 
 from workbench.io.pcd import read_pcd, write_pcd
@@ -25,18 +26,7 @@ from workbench.types import Cloud
 
 pytestmark = pytest.mark.pcl
 
-PCL_CLOUDS = [
-    "bun0.pcd",
-    "bunny.pcd",
-    "car6.pcd",
-    "colored_cloud.pcd",
-    "lamppost.pcd",
-    "milk.pcd",
-    "min_cut_segmentation_tutorial.pcd",
-    "sac_plane_test.pcd",
-    "table_scene_lms400_downsampled.pcd",
-    "table_scene_mug_stereo_textured.pcd",
-]
+PCL_CLOUDS = SHARED_PCL_CLOUDS
 LEAVES = [0.02, 0.025, 0.05, (0.02, 0.03, 0.05)]
 
 

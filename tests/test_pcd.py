@@ -15,6 +15,7 @@ from pathlib import Path
 import lzf
 import numpy as np
 import pytest
+from conftest import SHARED_PCL_CLOUDS
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
@@ -24,18 +25,7 @@ from workbench.io import pcd
 from workbench.io.pcd import ENCODINGS, PCDHeader, read_pcd, read_pcd_header, write_pcd
 from workbench.types import Cloud
 
-SHARED_PCDS = [
-    "bun0.pcd",
-    "bunny.pcd",
-    "car6.pcd",
-    "colored_cloud.pcd",
-    "lamppost.pcd",
-    "milk.pcd",
-    "min_cut_segmentation_tutorial.pcd",
-    "sac_plane_test.pcd",
-    "table_scene_lms400_downsampled.pcd",
-    "table_scene_mug_stereo_textured.pcd",
-]
+SHARED_PCDS = SHARED_PCL_CLOUDS
 PCL_DTYPES = [
     np.int8, np.int16, np.int32, np.int64,
     np.uint8, np.uint16, np.uint32, np.uint64,

@@ -19,7 +19,6 @@ Examples
 10
 >>> replace(c, step=180)
 Traceback (most recent call last):
-...
 workbench.errors.ParamsError: step: out of range: expected 1..179 deg, got 180
 """
 
