@@ -52,8 +52,10 @@ class LidarTuner:
 
     Examples
     --------
-    >>> tuner = LidarTuner(Recording.open("data/sample"))   # doctest: +SKIP
-    >>> tuner.widget                                        # doctest: +SKIP
+    In a notebook cell::
+
+        tuner = LidarTuner(Recording.open("data/sample"))
+        tuner.widget
     """
 
     def __init__(
