@@ -165,9 +165,10 @@ def _room_hit_count(dirs: np.ndarray, room: Room, mount: Mount) -> int:
 
 def test_mid70_point_count():
     lidar = LIDARS["mid70"]
-    scene = make_scene(4)
-    closed = Scene(
-        room=Room(ceiling=True), mount=scene.mount, objects=scene.objects, seed=scene.seed
+    closed = make_scene(4)
+    assert closed.room.ceiling  # rooms are closed by default
+    scene = Scene(
+        room=Room(ceiling=False), mount=closed.mount, objects=closed.objects, seed=closed.seed
     )
     rng = np.random.default_rng(0)
     n_closed = len(scan(closed, 0.3, "mid70", rng))
@@ -350,8 +351,10 @@ def test_floor_points_are_at_minus_mount_height(mid70_rec):
         & (xy[:, 0] < room["length"] - 0.3)
         & (np.abs(xy[:, 1]) < room["width"] / 2 - 0.3)
     )
+    below_ceiling = p[:, 2] < room["wall_height"] - height - 0.3
+    interior &= below_ceiling
     assert interior.sum() > 1000
-    assert np.abs(p[interior, 2] + height).max() < TOL  # in the open room, background = floor
+    assert np.abs(p[interior, 2] + height).max() < TOL  # inside the walls, below it: the floor
 
 
 def test_custom_mount_pose():
@@ -362,7 +365,7 @@ def test_custom_mount_pose():
     p = cloud.points
     room_x, room_y = 12.0 - p[:, 1], -7.0 + p[:, 0]  # yaw 90 deg: sensor x = room y
     interior = (room_x > 0.3) & (room_x < 23.7) & (np.abs(room_y) < 7.7)
-    floor = p[(labels == -1) & interior]
+    floor = p[(labels == -1) & interior & (p[:, 2] < 3.0 - 1.0 - 0.3)]  # below the ceiling
     assert len(floor) > 100 and np.abs(floor[:, 2] + 1.0).max() < TOL
     # the far wall (room y = +8) is 15 m ahead along the sensor's x axis
     far = cloud.points[(labels == -1) & (cloud.points[:, 2] > -0.9)]
@@ -405,3 +408,22 @@ def test_cli_sim_writes_and_summarises(tmp_path, capsys):
     # a second run into the same folder refuses, with one line and exit code 2
     assert main(["sim", "--frames", "1", "--out", str(out), "--quiet"]) == 2
     assert "not empty" in capsys.readouterr().err
+
+
+def test_cli_no_ceiling_opens_the_room(tmp_path, capsys):
+    from workbench.cli import main
+
+    for name, extra in (("closed", []), ("open", ["--no-ceiling"])):
+        args = ["sim", "--frames", "1", "--seed", "2", "--quiet", "--out", str(tmp_path / name)]
+        assert main(args + extra) == 0
+    closed = Recording.open(tmp_path / "closed")
+    opened = Recording.open(tmp_path / "open")
+    assert closed.scene()["room"]["ceiling"] and not opened.scene()["room"]["ceiling"]
+    # a closed room returns (nearly) every one of the 10k rays; the open one loses those
+    # that leave over the walls, all of them upward
+    assert len(closed.cloud(0)) > 9000 > len(opened.cloud(0))
+    top = 3.0 - 0.6  # wall top / ceiling height in the sensor frame (mounted 0.6 m up)
+    p = closed.cloud(0).points
+    inside = (p[:, 0] < 23.5 - 0.3) & (np.abs(p[:, 1]) < 8.0 - 0.3)
+    assert (inside & (np.abs(p[:, 2] - top) < 0.1)).sum() > 1000  # the ceiling
+    assert (opened.cloud(0).points[:, 2] < top + 0.1).all()  # nothing above the walls

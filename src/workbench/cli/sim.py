@@ -8,6 +8,7 @@ import numpy as np
 
 from ..io.recording import Recording
 from ..sim import LIDARS, SceneConfig, simulate
+from ..sim.scene import Room
 
 
 def register(subparsers) -> None:
@@ -31,6 +32,10 @@ def register(subparsers) -> None:
     p.add_argument(
         "--persons", type=int, default=SceneConfig.n_persons, help="number of walking people"
     )
+    p.add_argument(
+        "--no-ceiling", action="store_true",
+        help="open the room at the top (rays leaving over the walls give no point)",
+    )
     p.add_argument("--out", required=True, help="output folder (created; must be empty)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -39,7 +44,9 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``workbench sim`` and print a one-paragraph summary; return the exit code."""
-    config = SceneConfig(n_boxes=args.boxes, n_persons=args.persons)
+    config = SceneConfig(
+        room=Room(ceiling=not args.no_ceiling), n_boxes=args.boxes, n_persons=args.persons
+    )
     out = simulate(
         args.out,
         frames=args.frames,

@@ -52,7 +52,11 @@ _WALL_REFLECTIVITY = 0.6
 
 @dataclass(frozen=True)
 class Room:
-    """A rectangular room without a ceiling (unless ``ceiling`` is set).
+    """A rectangular room: floor, four walls and (by default) a ceiling.
+
+    Indoors every ray of the sensor ends on a surface, so a MID-70 frame has about its
+    full 10k points; ``ceiling=False`` opens the room (a yard with walls), where rays
+    that leave over the walls are lost.
 
     Parameters
     ----------
@@ -63,13 +67,13 @@ class Room:
     wall_height : float
         Height of the four walls in metres.
     ceiling : bool
-        Close the room at ``wall_height`` (every ray then hits something).
+        Close the room at ``wall_height`` (every ray then hits something). Default True.
     """
 
     length: float = 24.0
     width: float = 16.0
     wall_height: float = 3.0
-    ceiling: bool = False
+    ceiling: bool = True
 
     def __post_init__(self) -> None:
         if min(self.length, self.width, self.wall_height) <= 0:
