@@ -57,3 +57,25 @@ def test_demo_with_a_bad_params_file_fails_cleanly(tmp_path, demo_run, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "clustering_node.step" in err[0] and "expected int" in err[0]
     assert not out.exists()
+
+
+def test_sample_is_never_generated_over_a_foreign_folder(tmp_path):
+    from workbench import WorkbenchError
+    from workbench.sample import ensure_sample
+
+    mine = tmp_path / "my_data"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep me")
+    with pytest.raises(WorkbenchError, match="not the sample scenario"):
+        ensure_sample(mine, progress=False)
+    assert (mine / "notes.txt").read_text() == "keep me"
+
+
+def test_demo_scores_an_existing_recording_as_it_is(tmp_path, capsys):
+    from workbench.sim import simulate
+
+    rec = simulate(tmp_path / "rec", frames=2, seed=11, lidar="mid70", progress=False)
+    before = sorted(p.name for p in (rec / "pcl").iterdir())
+    assert main(["demo", "--data", str(rec), "--out", str(tmp_path / "out"), "--no-progress"]) == 0
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["frames"] == 2
+    assert sorted(p.name for p in (rec / "pcl").iterdir()) == before

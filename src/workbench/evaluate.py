@@ -16,7 +16,17 @@ from scipy.optimize import linear_sum_assignment
 from .geometry import iou_bev
 from .types import Box3D
 
-__all__ = ["FrameEval", "iou_matrix", "match_boxes", "evaluate_frame", "summarize"]
+__all__ = [
+    "ChainFrame",
+    "FrameEval",
+    "evaluate_chain",
+    "evaluate_frame",
+    "ignore_mask",
+    "iou_matrix",
+    "match_boxes",
+    "summarize",
+    "sweep_clustering",
+]
 
 
 def iou_matrix(

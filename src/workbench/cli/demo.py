@@ -15,7 +15,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Generate the sample scenario when missing, run the deployed LiDAR chain "
         "on every frame with the sample rig's params, print a summary and write results.",
     )
-    p.add_argument("--data", type=Path, default=None, help="scenario folder (default data/sample)")
+    p.add_argument("--data", type=Path, default=None,
+                   help="a recording with ground truth to score; generated there when missing "
+                        "(default data/sample, the sample scenario)")
     p.add_argument("--params", type=Path, default=None,
                    help="params file in the deployed layout (default: the sample rig's)")
     p.add_argument("--namespace", default=None, help="robot namespace to read (default: first)")
@@ -45,7 +47,10 @@ def run(args: argparse.Namespace) -> int:
     from ..viz import plot_bev
 
     progress = not args.no_progress
-    data = ensure_sample(args.data, progress=progress)
+    if args.data is not None and (args.data / "pcl").is_dir():
+        data = args.data  # an existing recording (with ground truth): scored as it is
+    else:
+        data = ensure_sample(args.data, progress=progress)
     params_path = args.params or sample_params_path()
     pf = ParamsFile.load(params_path)
     pre = pf.node_params("pcl_preprocessing_node", args.namespace)

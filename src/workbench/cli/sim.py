@@ -7,8 +7,7 @@ import argparse
 import numpy as np
 
 from ..io.recording import Recording
-from ..sim import LIDARS, SceneConfig, simulate
-from ..sim.scene import Room
+from ..sim import LIDARS, Room, SceneConfig, simulate
 
 
 def register(subparsers) -> None:

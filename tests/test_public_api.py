@@ -1,0 +1,42 @@
+"""The public names notebooks and users rely on: a test fails when one vanishes."""
+
+import importlib
+
+import pytest
+
+PUBLIC = {
+    "workbench": ["Cloud", "Box3D", "WorkbenchError", "PCDError", "ParamsError"],
+    "workbench.geometry": ["make_transform", "invert_transform", "transform_points", "rot_z",
+                           "rpy_to_matrix", "iou_bev", "iou_3d"],
+    "workbench.io.pcd": ["read_pcd", "read_pcd_header", "write_pcd"],
+    "workbench.io.recording": ["Recording", "parse_stamp", "format_stamp"],
+    "workbench.params": ["PclPreprocessingParams", "ClusteringParams", "ParamSpec", "ParamsFile",
+                         "NODE_SCHEMAS", "specs", "load_node_params"],
+    "workbench.lidar": ["crop_box", "passthrough", "voxel_grid", "segment_plane", "remove_floor",
+                        "euclidean_clusters", "aabb", "obb_step_search", "fit_boxes"],
+    "workbench.sim": ["simulate", "make_scene", "scan", "LIDARS", "Room", "Mount"],
+    "workbench.pipeline": ["preprocess", "cluster_and_fit", "run_lidar_chain"],
+    "workbench.evaluate": ["evaluate_frame", "match_boxes", "summarize", "evaluate_chain",
+                           "sweep_clustering"],
+    "workbench.sample": ["ensure_sample", "sample_params_path", "SAMPLE_SCENARIO"],
+    "workbench.ui": ["LidarTuner", "param_widgets"],
+    "workbench.viz": ["plot_bev", "plot_stages", "plot_sweep"],
+    "workbench.cli": ["main"],
+}
+
+
+@pytest.mark.parametrize("module", sorted(PUBLIC))
+def test_public_names_exist(module):
+    mod = importlib.import_module(module)
+    missing = [n for n in PUBLIC[module] if not hasattr(mod, n)]
+    assert not missing, f"{module} lost {missing}"
+    exported = getattr(mod, "__all__", None)
+    if exported is not None:
+        assert not [n for n in PUBLIC[module] if n not in exported], f"{module}.__all__"
+
+
+def test_every_cli_command_is_registered():
+    from workbench.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    assert set(sub.choices) == {"sim", "lidar", "params", "demo", "bench"}
