@@ -75,7 +75,8 @@ class LidarTuner:
         self.clu: ClusteringParams = self.params_file.node_params("clustering_node", namespace)
         self.iou_threshold = iou_threshold
         self.min_gt_points = min_gt_points
-        self._pre_cache: dict = {}
+        self._cloud_cache: dict = {}  # frame index -> raw Cloud (files are read once)
+        self._pre_cache: dict = {}  # (frame index, preprocessing params) -> PreprocessResult
         self.last = None  # (PreprocessResult, ClusterResult, FrameEval) of the shown frame
         self.last_sweep = None  # Figure of the last sweep run from the button
 
@@ -123,12 +124,19 @@ class LidarTuner:
 
     # --- computation (one call each into the package) -----------------------------------
 
+    def _cloud(self, index: int):
+        if index not in self._cloud_cache:
+            if len(self._cloud_cache) >= 32:
+                self._cloud_cache.pop(next(iter(self._cloud_cache)))  # oldest first
+            self._cloud_cache[index] = self.recording.cloud(index)
+        return self._cloud_cache[index]
+
     def _preprocessed(self, index: int):
         key = (index, self.pre)
         if key not in self._pre_cache:
-            if len(self._pre_cache) > 64:
-                self._pre_cache.clear()
-            self._pre_cache[key] = preprocess(self.recording.cloud(index), self.pre)
+            if len(self._pre_cache) >= 64:
+                self._pre_cache.pop(next(iter(self._pre_cache)))
+            self._pre_cache[key] = preprocess(self._cloud(index), self.pre)
         return self._pre_cache[key]
 
     def _ignore(self, index: int):
