@@ -1,0 +1,11 @@
+"""Cameras: models (pinhole + plumb_bob / rational_polynomial / equidistant), calibration files,
+boards, intrinsic and LiDAR-camera extrinsic calibration."""
+
+from .models import DISTORTION_MODELS, CameraModel, distort_normalized, undistort_normalized
+
+__all__ = [
+    "DISTORTION_MODELS",
+    "CameraModel",
+    "distort_normalized",
+    "undistort_normalized",
+]
