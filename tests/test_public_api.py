@@ -7,9 +7,12 @@ import pytest
 PUBLIC = {
     "workbench": ["Cloud", "Box3D", "WorkbenchError", "PCDError", "ParamsError"],
     "workbench.geometry": ["make_transform", "invert_transform", "transform_points", "rot_z",
-                           "rpy_to_matrix", "iou_bev", "iou_3d"],
+                           "rpy_to_matrix", "iou_bev", "iou_3d", "box_corners_3d"],
     "workbench.io.pcd": ["read_pcd", "read_pcd_header", "write_pcd"],
     "workbench.io.recording": ["Recording", "parse_stamp", "format_stamp"],
+    "workbench.io.kitti": ["read_kitti_frame", "read_kitti_calib", "read_kitti_velodyne",
+                           "read_kitti_labels", "KittiFrame", "KittiCalib", "KittiObject",
+                           "KittiError"],
     "workbench.params": ["PclPreprocessingParams", "ClusteringParams", "ParamSpec", "ParamsFile",
                          "NODE_SCHEMAS", "specs", "load_node_params"],
     "workbench.lidar": ["crop_box", "passthrough", "voxel_grid", "segment_plane", "remove_floor",

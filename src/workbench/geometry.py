@@ -18,6 +18,7 @@ __all__ = [
     "rot_z",
     "rpy_to_matrix",
     "box_corners_bev",
+    "box_corners_3d",
     "polygon_area",
     "convex_intersection",
     "iou_bev",
@@ -105,6 +106,35 @@ def box_corners_bev(center_xy: np.ndarray, size_xy: np.ndarray, yaw: float) -> n
     c, s = np.cos(yaw), np.sin(yaw)
     R = np.array([[c, -s], [s, c]])
     return local @ R.T + [cx, cy]
+
+
+def box_corners_3d(box) -> np.ndarray:
+    """The 8 corners of a z-rotated :class:`~workbench.types.Box3D`, in the box's frame.
+
+    Parameters
+    ----------
+    box : Box3D
+        ``center`` (geometric centre), ``size`` (dx, dy, dz) along the box axes, ``yaw``
+        about z.
+
+    Returns
+    -------
+    (8, 3) ndarray
+        Rows 0-3: the bottom face (z = centre - dz/2) in the counter-clockwise order of
+        :func:`box_corners_bev` (starting at +dx/2, +dy/2); rows 4-7: the top face in the
+        same order, so row ``k + 4`` lies above row ``k``.
+
+    Examples
+    --------
+    >>> from workbench.types import Box3D
+    >>> c = box_corners_3d(Box3D(center=[0, 0, 1], size=[4, 2, 2], yaw=0.0))
+    >>> c[0].tolist(), c[6].tolist()
+    ([2.0, 1.0, 0.0], [-2.0, -1.0, 2.0])
+    """
+    xy = box_corners_bev(box.center[:2], box.size[:2], box.yaw)
+    z0 = box.center[2] - box.size[2] / 2.0
+    z1 = box.center[2] + box.size[2] / 2.0
+    return np.vstack([np.column_stack([xy, np.full(4, z0)]), np.column_stack([xy, np.full(4, z1)])])
 
 
 def polygon_area(poly: np.ndarray) -> float:

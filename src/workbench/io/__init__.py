@@ -1,1 +1,1 @@
-"""File formats and data sets (PCD, recordings, shared public data)."""
+"""File formats and data sets (PCD, recordings, KITTI object frames, shared public data)."""
