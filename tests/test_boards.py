@@ -143,5 +143,5 @@ def test_detect_none_and_bad_image():
 
 
 def test_outline_and_extent():
-    assert np.allclose(CHESS.extent(), (-0.025, -0.025, 0.25, 0.175))
+    assert np.allclose(CHESS.extent(), (-0.025, -0.025, 0.225, 0.15))  # 10 x 7 squares
     assert np.allclose(CHARUCO.outline(0.01)[2], [0.21, 0.29, 0])
