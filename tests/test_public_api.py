@@ -22,7 +22,7 @@ PUBLIC = {
     "workbench.evaluate": ["evaluate_frame", "match_boxes", "summarize", "evaluate_chain",
                            "sweep_clustering"],
     "workbench.sample": ["ensure_sample", "sample_params_path", "SAMPLE_SCENARIO"],
-    "workbench.ui": ["LidarTuner", "param_widgets"],
+    "workbench.ui": ["LidarTuner", "ParamPanel", "param_widgets"],
     "workbench.viz": ["plot_bev", "plot_stages", "plot_sweep"],
     "workbench.cli": ["main"],
 }
