@@ -4,6 +4,9 @@ Layout of a recording folder ``DIR``::
 
     DIR/pcl/pcl000000.pcd ...   one ASCII PCD per message, every field of the message
     DIR/pcl/timestamps.csv      one line per saved file: "<sec>.<nanosec>, <n>"
+    DIR/image/frame000000.jpg   (optional) one JPEG per camera image, BGR as OpenCV writes it
+    DIR/image/timestamps.csv    one line per saved image, same format as pcl/timestamps.csv
+    DIR/camera_info.yaml        (optional) the camera's ROS camera_info (see :attr:`Recording.camera_path`)
     DIR/gt/labels000000.npy     (simulated data) per-point instance ids, int32, -1 = background
     DIR/ground_truth.json       (simulated data) boxes per frame, see GROUND_TRUTH_FORMAT
     DIR/scene.json              (simulated data) the scene description
@@ -12,8 +15,9 @@ In ``timestamps.csv`` the nanoseconds are written as a plain integer, not
 zero-padded: ``5.5000`` is 5 s + 5000 ns, not 5.5 s (:func:`parse_stamp`).
 ``<n>`` is the writer's counter, the number in the file name (the counter
 advances even when a save fails, so numbers may skip). The players sort the
-file names and publish them in that order; :attr:`Recording.frames` is sorted
-the same way.
+file names and publish them in that order; :attr:`Recording.frames` and
+:attr:`Recording.images` are sorted the same way. Images and clouds have their
+own counters and stamps; :meth:`Recording.pair_frames` pairs them by stamp.
 
 ``ground_truth.json``::
 
@@ -28,7 +32,10 @@ the same way.
 
 Boxes are in the sensor frame of the cloud they belong to; ``n_points`` of a
 box is the number of points of that frame that hit the object (0 when it is
-hidden or between scan lines).
+hidden or between scan lines). Other top-level keys and other keys of a frame
+entry (written with ``RecordingWriter.add(..., extra=...)``, e.g. the 2D boxes
+of a simulated camera) are kept as they are: :attr:`Recording.meta` and
+:meth:`Recording.gt_entry` return them.
 """
 
 from __future__ import annotations
@@ -59,10 +66,15 @@ __all__ = [
     "stamp_to_seconds",
     "pcd_name",
     "labels_name",
+    "image_name",
+    "Pairing",
+    "pair_by_stamp",
 ]
 
 GROUND_TRUTH_FORMAT = "workbench.ground_truth/1"
 PCL_DIR = "pcl"
+IMAGE_DIR = "image"
+CAMERA_INFO = "camera_info.yaml"
 GT_DIR = "gt"
 TIMESTAMPS = "timestamps.csv"
 GROUND_TRUTH = "ground_truth.json"
@@ -70,6 +82,7 @@ SCENE = "scene.json"
 
 _STAMP_RE = re.compile(r"^(\d+)\.(\d{1,9})$")
 _PCD_RE = re.compile(r"^pcl(\d+)\.pcd$")
+_JPG_RE = re.compile(r"^frame(\d+)\.jpg$")
 
 
 def parse_stamp(text: str) -> tuple[int, int]:
@@ -184,6 +197,163 @@ def labels_name(n: int) -> str:
     return f"labels{int(n):06d}.npy"
 
 
+def image_name(n: int) -> str:
+    """File name of image number ``n``: ``frame%06d.jpg``."""
+    return f"frame{int(n):06d}.jpg"
+
+
+def _stamp_ns(stamp: tuple[int, int]) -> int:
+    return int(stamp[0]) * 1_000_000_000 + int(stamp[1])
+
+
+def _read_stamped_folder(
+    folder: Path, suffix: str, name_re: re.Pattern, expected: str, kind: str
+) -> tuple[list[Path], list[int], list[tuple[int, int]]]:
+    """Files of a writer-node folder (sorted by name) with their counters and stamps.
+
+    Files and ``timestamps.csv`` lines must match one to one by counter; the errors name
+    the folder, the files without a line and the counters without a file.
+    """
+    files = sorted(
+        p for p in folder.iterdir() if p.suffix == suffix and not p.name.startswith(".")
+    )
+    numbers = []
+    for p in files:
+        m = name_re.match(p.name)
+        if m is None:
+            raise WorkbenchError(f"{p}: unexpected file name, expected {expected}")
+        numbers.append(int(m.group(1)))
+    ts_path = folder / TIMESTAMPS
+    rows = read_timestamps(ts_path)
+    stamp_of: dict[int, tuple[int, int]] = {}
+    line_of: dict[int, int] = {}
+    for k, (stamp, n) in enumerate(rows):
+        if n in stamp_of:
+            raise WorkbenchError(
+                f"{ts_path}: file counter {n} appears twice (entries {line_of[n] + 1} and {k + 1})"
+            )
+        stamp_of[n] = stamp
+        line_of[n] = k
+    no_line = [p.name for p, n in zip(files, numbers, strict=True) if n not in stamp_of]
+    no_file = sorted(set(stamp_of) - set(numbers))
+    if no_line or no_file:
+        detail = []
+        if no_line:
+            detail.append(
+                f"files without a line: {', '.join(no_line[:3])}{' ...' if len(no_line) > 3 else ''}"
+            )
+        if no_file:
+            detail.append(
+                f"lines without a file: counter {', '.join(map(str, no_file[:3]))}{' ...' if len(no_file) > 3 else ''}"
+            )
+        raise WorkbenchError(
+            f"{ts_path}: {len(rows)} lines but {len(files)} {kind} files in {folder} ({'; '.join(detail)})"
+        )
+    return files, numbers, [stamp_of[n] for n in numbers]
+
+
+@dataclass(frozen=True)
+class Pairing:
+    """Clouds and images paired by stamp (:meth:`Recording.pair_frames`).
+
+    Attributes
+    ----------
+    pairs : list of (int, int, float)
+        ``(cloud index, image index, dt)`` with ``dt = image stamp - cloud stamp`` in
+        seconds, ``|dt| <= slop``; sorted by cloud index. Each cloud and each image appears
+        at most once.
+    unpaired_clouds : list of int
+        Cloud indices with no image within the slop (or whose images went to closer clouds).
+    unpaired_images : list of int
+        Image indices used by no pair.
+    slop : float
+        The largest allowed ``|dt|``, seconds.
+    """
+
+    pairs: list[tuple[int, int, float]]
+    unpaired_clouds: list[int]
+    unpaired_images: list[int]
+    slop: float
+
+    def __len__(self) -> int:
+        return len(self.pairs)
+
+    @property
+    def max_abs_dt(self) -> float:
+        """The largest ``|dt|`` over the pairs (0 when there is none)."""
+        return max((abs(dt) for _, _, dt in self.pairs), default=0.0)
+
+    def __str__(self) -> str:
+        return (f"{len(self.pairs)} pairs (max |dt| {self.max_abs_dt * 1e3:.1f} ms, slop "
+                f"{self.slop * 1e3:.1f} ms); unpaired: {len(self.unpaired_clouds)} clouds "
+                f"{self.unpaired_clouds[:5]}{'...' if len(self.unpaired_clouds) > 5 else ''}, "
+                f"{len(self.unpaired_images)} images {self.unpaired_images[:5]}"
+                f"{'...' if len(self.unpaired_images) > 5 else ''}")
+
+
+def pair_by_stamp(
+    cloud_stamps: Sequence[tuple[int, int]], image_stamps: Sequence[tuple[int, int]], slop: float
+) -> Pairing:
+    """Pair two stamp lists: nearest first, within ``slop``, each item used at most once.
+
+    Every (cloud, image) couple with ``|dt| <= slop`` is a candidate; candidates are taken
+    in increasing ``|dt|`` (ties: lower cloud index, then lower image index) and kept when
+    neither side is already paired. So each pair is the nearest still-free image of its
+    cloud, like ROS message_filters' approximate-time policy with a maximum interval;
+    nothing is ever shifted to make a pair, and what is left over is reported.
+    Stamps are compared in integer nanoseconds.
+
+    Parameters
+    ----------
+    cloud_stamps, image_stamps : sequence of (int, int)
+        ``(sec, nanosec)`` of each cloud and image, in index order.
+    slop : float
+        Largest allowed ``|image stamp - cloud stamp|``, seconds (>= 0).
+
+    Returns
+    -------
+    Pairing
+
+    Examples
+    --------
+    >>> p = pair_by_stamp([(0, 0), (0, 100_000_000)], [(0, 10_000_000)], slop=0.02)
+    >>> p.pairs, p.unpaired_clouds, p.unpaired_images
+    ([(0, 0, 0.01)], [1], [])
+    """
+    slop = float(slop)
+    if not np.isfinite(slop) or slop < 0:
+        raise WorkbenchError(f"slop: expected a finite number of seconds >= 0, got {slop}")
+    slop_ns = int(round(slop * 1e9))
+    tc = np.array([_stamp_ns(s) for s in cloud_stamps], dtype=np.int64)
+    ti = np.array([_stamp_ns(s) for s in image_stamps], dtype=np.int64)
+    order = np.argsort(ti, kind="stable")
+    ti_sorted = ti[order]
+    lo = np.searchsorted(ti_sorted, tc - slop_ns, side="left")
+    hi = np.searchsorted(ti_sorted, tc + slop_ns, side="right")
+    counts = hi - lo
+    ci = np.repeat(np.arange(len(tc)), counts)
+    starts = np.repeat(lo - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
+    ii = order[starts + np.arange(len(ci))] if len(ci) else np.zeros(0, np.int64)
+    dt = ti[ii] - tc[ci]
+    rank = np.lexsort((ii, ci, np.abs(dt)))
+    cloud_used = np.zeros(len(tc), bool)
+    image_used = np.zeros(len(ti), bool)
+    pairs = []
+    for k in rank:
+        c, i = int(ci[k]), int(ii[k])
+        if cloud_used[c] or image_used[i]:
+            continue
+        cloud_used[c] = image_used[i] = True
+        pairs.append((c, i, float(dt[k]) * 1e-9))
+    pairs.sort()
+    return Pairing(
+        pairs=pairs,
+        unpaired_clouds=np.flatnonzero(~cloud_used).tolist(),
+        unpaired_images=np.flatnonzero(~image_used).tolist(),
+        slop=slop,
+    )
+
+
 @dataclass
 class Recording:
     """A recorded (or simulated) folder in the writer-node layout, opened for reading.
@@ -202,6 +372,13 @@ class Recording:
         ``(sec, nanosec)`` of each file.
     meta : dict
         ``ground_truth.json`` without its frames (empty when there is none).
+    images : list of Path
+        The JPEG files of ``image/``, sorted by name like the players (empty when the
+        recording has no ``image/`` folder).
+    image_numbers : list of int
+        The writer's counter of each image.
+    image_timestamps : list of (int, int)
+        ``(sec, nanosec)`` of each image.
     """
 
     root: Path
@@ -210,19 +387,27 @@ class Recording:
     timestamps: list[tuple[int, int]]
     meta: dict = field(default_factory=dict)
     _gt_frames: dict[int, dict] | None = field(default=None, repr=False)
+    images: list[Path] = field(default_factory=list)
+    image_numbers: list[int] = field(default_factory=list)
+    image_timestamps: list[tuple[int, int]] = field(default_factory=list)
 
     @classmethod
     def open(cls, path: str | os.PathLike) -> Recording:
         """Open the recording folder ``path`` (the one holding ``pcl/``).
 
+        An ``image/`` folder beside ``pcl/`` is read the same way
+        (``frameNNNNNN.jpg`` + ``image/timestamps.csv``); without one the
+        recording simply has no images.
+
         Raises
         ------
         DataMissingError
-            When the folder, ``pcl/`` or ``pcl/timestamps.csv`` is missing.
+            When the folder, ``pcl/`` or ``pcl/timestamps.csv`` is missing, or
+            ``image/`` exists without its ``timestamps.csv``.
         WorkbenchError
             When a timestamps line does not parse, a file name is not
-            ``pclNNNNNN.pcd``, a counter appears twice, or files and lines do
-            not match one to one.
+            ``pclNNNNNN.pcd`` (``frameNNNNNN.jpg`` in ``image/``), a counter
+            appears twice, or files and lines do not match one to one.
         """
         root = Path(path)
         if not root.is_dir():
@@ -232,46 +417,28 @@ class Recording:
             raise DataMissingError(
                 f"{root}: no {PCL_DIR}/ folder (expected {PCL_DIR}/pclNNNNNN.pcd)"
             )
-        files = sorted(
-            p for p in pcl.iterdir() if p.suffix == ".pcd" and not p.name.startswith(".")
-        )
-        numbers = []
-        for p in files:
-            m = _PCD_RE.match(p.name)
-            if m is None:
-                raise WorkbenchError(f"{p}: unexpected file name, expected pclNNNNNN.pcd")
-            numbers.append(int(m.group(1)))
-        ts_path = pcl / TIMESTAMPS
-        rows = read_timestamps(ts_path)
-        stamp_of: dict[int, tuple[int, int]] = {}
-        line_of: dict[int, int] = {}
-        for k, (stamp, n) in enumerate(rows):
-            if n in stamp_of:
-                raise WorkbenchError(
-                    f"{ts_path}: file counter {n} appears twice (entries {line_of[n] + 1} and {k + 1})"
+        files, numbers, stamps = _read_stamped_folder(
+            pcl, ".pcd", _PCD_RE, "pclNNNNNN.pcd", "PCD")
+        images: list[Path] = []
+        image_numbers: list[int] = []
+        image_stamps: list[tuple[int, int]] = []
+        img = root / IMAGE_DIR
+        if img.is_dir():
+            if not (img / TIMESTAMPS).is_file():
+                raise DataMissingError(
+                    f"{img / TIMESTAMPS}: timestamps file missing (an {IMAGE_DIR}/ folder needs "
+                    f"one line '<sec>.<nanosec>, <n>' per frameNNNNNN.jpg)"
                 )
-            stamp_of[n] = stamp
-            line_of[n] = k
-        no_line = [p.name for p, n in zip(files, numbers, strict=True) if n not in stamp_of]
-        no_file = sorted(set(stamp_of) - set(numbers))
-        if no_line or no_file:
-            detail = []
-            if no_line:
-                detail.append(
-                    f"files without a line: {', '.join(no_line[:3])}{' ...' if len(no_line) > 3 else ''}"
-                )
-            if no_file:
-                detail.append(
-                    f"lines without a file: counter {', '.join(map(str, no_file[:3]))}{' ...' if len(no_file) > 3 else ''}"
-                )
-            raise WorkbenchError(
-                f"{ts_path}: {len(rows)} lines but {len(files)} PCD files in {pcl} ({'; '.join(detail)})"
-            )
+            images, image_numbers, image_stamps = _read_stamped_folder(
+                img, ".jpg", _JPG_RE, "frameNNNNNN.jpg", "JPEG")
         rec = cls(
             root=root,
             frames=files,
             numbers=numbers,
-            timestamps=[stamp_of[n] for n in numbers],
+            timestamps=stamps,
+            images=images,
+            image_numbers=image_numbers,
+            image_timestamps=image_stamps,
         )
         gt_path = root / GROUND_TRUTH
         if gt_path.is_file():
@@ -295,7 +462,8 @@ class Recording:
     def __repr__(self) -> str:
         lidar = self.meta.get("lidar") if isinstance(self.meta, dict) else None
         gt = "with ground truth" if self.has_ground_truth else "no ground truth"
-        return (f"Recording({str(self.root)!r}: {len(self)} frames"
+        images = f", {self.n_images} images" if self.n_images else ""
+        return (f"Recording({str(self.root)!r}: {len(self)} frames{images}"
                 f"{', ' + lidar if lidar else ''}, {gt})")
 
     def __len__(self) -> int:
@@ -386,6 +554,66 @@ class Recording:
             )
         return arr.astype(np.int32, copy=False)
 
+    # -- images -----------------------------------------------------------------------------
+
+    @property
+    def n_images(self) -> int:
+        """Number of images in ``image/`` (0 without the folder)."""
+        return len(self.images)
+
+    @property
+    def camera_path(self) -> Path | None:
+        """``root / "camera_info.yaml"`` when the recording has one, else None."""
+        path = self.root / CAMERA_INFO
+        return path if path.is_file() else None
+
+    def _check_image_index(self, i: int) -> int:
+        n = self.n_images
+        if n == 0:
+            raise DataMissingError(
+                f"{self.root}: no images (no {IMAGE_DIR}/ folder with frameNNNNNN.jpg files)")
+        if not -n <= i < n:
+            raise WorkbenchError(f"{self.root}: image {i} out of range (recording has {n})")
+        return i % n
+
+    def image_path(self, i: int) -> Path:
+        """Path of image ``i`` (player order)."""
+        return self.images[self._check_image_index(i)]
+
+    def image_stamp(self, i: int) -> float:
+        """Stamp of image ``i`` in float seconds."""
+        return stamp_to_seconds(self.image_timestamps[self._check_image_index(i)])
+
+    def image(self, i: int) -> np.ndarray:
+        """Read image ``i``: (H, W, 3) uint8, BGR (``cv2.imread``)."""
+        import cv2
+
+        path = self.image_path(i)
+        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if image is None:
+            raise WorkbenchError(f"{path}: not an image OpenCV can read (corrupt JPEG?)")
+        return image
+
+    def pair_frames(self, slop: float = 0.05) -> Pairing:
+        """Pair each cloud with the nearest image within ``slop`` seconds.
+
+        See :func:`pair_by_stamp`: nearest first, each image used at most once, frames
+        without a partner listed in ``unpaired_clouds`` / ``unpaired_images`` (never
+        shifted onto another frame's partner).
+
+        Parameters
+        ----------
+        slop : float
+            Largest ``|image stamp - cloud stamp|`` of a pair, seconds (default 0.05:
+            half the period of a 10 Hz LiDAR).
+
+        Returns
+        -------
+        Pairing
+            Indices are :attr:`frames` / :attr:`images` indices.
+        """
+        return pair_by_stamp(self.timestamps, self.image_timestamps, slop)
+
     def scene(self) -> dict:
         """The ``scene.json`` description of a simulated recording."""
         path = self.root / SCENE
@@ -410,6 +638,8 @@ class RecordingWriter:
         Replace an existing ``out_dir`` (only once the new one is complete).
     start_counter : int
         File counter of the first cloud (the node's ``start_pcl_counter``).
+    start_image_counter : int, optional
+        File counter of the first image (default: ``start_counter``).
 
     Examples
     --------
@@ -422,7 +652,11 @@ class RecordingWriter:
     """
 
     def __init__(
-        self, out_dir: str | os.PathLike, overwrite: bool = False, start_counter: int = 0
+        self,
+        out_dir: str | os.PathLike,
+        overwrite: bool = False,
+        start_counter: int = 0,
+        start_image_counter: int | None = None,
     ) -> None:
         self.out_dir = Path(out_dir)
         if self.out_dir.exists() and not overwrite:
@@ -435,6 +669,9 @@ class RecordingWriter:
             shutil.rmtree(self.staging)  # left by a run that was killed
         (self.staging / PCL_DIR).mkdir(parents=True)
         self._counter = int(start_counter)
+        self._image_counter = int(start_counter if start_image_counter is None
+                                  else start_image_counter)
+        self._image_rows: list[tuple[tuple[int, int], int]] = []
         self._rows: list[tuple[tuple[int, int], int]] = []
         self._gt: list[dict] = []
         self._has_gt = False
@@ -456,6 +693,7 @@ class RecordingWriter:
         boxes: Sequence[Box3D] | None = None,
         n_points: Sequence[int] | None = None,
         labels: np.ndarray | None = None,
+        extra: dict | None = None,
     ) -> int:
         """Write the next cloud (ASCII PCD) with its stamp and optional ground truth.
 
@@ -471,6 +709,10 @@ class RecordingWriter:
             Points of the cloud on each box (same order as ``boxes``).
         labels : (N,) int array, optional
             Per-point instance labels (-1 background), saved as ``gt/labelsNNNNNN.npy``.
+        extra : dict, optional
+            More keys of this frame's ``ground_truth.json`` entry (JSON-ready values, e.g.
+            ``{"image": "image/frame000000.jpg", "boxes_2d": [...]}``); they may not
+            replace the keys the writer sets (index, file, stamp, n_points, labels, boxes).
 
         Returns
         -------
@@ -481,6 +723,14 @@ class RecordingWriter:
             raise WorkbenchError(f"{self.out_dir}: writer already finished")
         n = self._counter
         format_stamp(*stamp)  # validate before writing anything
+        if extra is not None:
+            clash = sorted(set(extra) & {"index", "file", "stamp", "n_points", "labels", "boxes"})
+            if clash:
+                raise WorkbenchError(f"extra: keys {clash} are set by the writer itself")
+            try:
+                json.dumps(extra)
+            except (TypeError, ValueError) as exc:
+                raise WorkbenchError(f"extra: not JSON-serialisable ({exc})") from None
         write_pcd(self.staging / PCL_DIR / pcd_name(n), cloud, encoding="ascii")
         entry: dict = {
             "index": n,
@@ -506,10 +756,94 @@ class RecordingWriter:
                 for b, c in zip(boxes, counts, strict=True)
             ]
             self._has_gt = True
+        if extra:
+            entry.update(extra)
+            self._has_gt = True
         self._gt.append(entry)
         self._rows.append(((int(stamp[0]), int(stamp[1])), n))
         self._counter += 1
         return n
+
+    def add_image(self, image_bgr: np.ndarray, stamp: tuple[int, int], quality: int = 95) -> int:
+        """Write the next camera image as ``image/frameNNNNNN.jpg`` with its stamp.
+
+        Parameters
+        ----------
+        image_bgr : (H, W, 3) or (H, W) uint8 ndarray
+            BGR colour (OpenCV order) or grey image.
+        stamp : (int, int)
+            ``(sec, nanosec)``; a line ``"<sec>.<nanosec>, <n>"`` of
+            ``image/timestamps.csv`` is written by :meth:`finish`.
+        quality : int
+            JPEG quality 0..100.
+
+        Returns
+        -------
+        int
+            The image's file counter (its own sequence, independent of the clouds').
+        """
+        import cv2
+
+        if self._done:
+            raise WorkbenchError(f"{self.out_dir}: writer already finished")
+        format_stamp(*stamp)
+        img = np.asarray(image_bgr)
+        if img.dtype != np.uint8 or not (img.ndim == 2 or (img.ndim == 3 and img.shape[2] == 3)):
+            raise WorkbenchError(
+                f"image_bgr: expected an (H, W, 3) or (H, W) uint8 array, got {img.dtype} {img.shape}")
+        if img.shape[0] == 0 or img.shape[1] == 0:
+            raise WorkbenchError(f"image_bgr: empty image {img.shape}")
+        if isinstance(quality, bool) or not isinstance(quality, (int, np.integer)) or not (
+                0 <= quality <= 100):
+            raise WorkbenchError(f"quality: expected an integer 0..100, got {quality!r}")
+        ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+        if not ok:
+            raise WorkbenchError(f"image_bgr: OpenCV could not encode a {img.shape} image as JPEG")
+        n = self._image_counter
+        (self.staging / IMAGE_DIR).mkdir(exist_ok=True)
+        atomic_write_bytes(self.staging / IMAGE_DIR / image_name(n), buf.tobytes())
+        self._image_rows.append(((int(stamp[0]), int(stamp[1])), n))
+        self._image_counter += 1
+        return n
+
+    def write_file(self, relpath: str | os.PathLike, data: bytes) -> Path:
+        """Write an extra file inside the recording (e.g. ``camera_info.yaml``, a mask).
+
+        The file lands in the staging folder like everything else, so it appears only
+        with the finished recording (and is gone when the run is aborted).
+
+        Parameters
+        ----------
+        relpath : str or path-like
+            Relative path inside the recording (sub-folders are created). It may not leave
+            the folder, nor be ``ground_truth.json`` or lie in ``pcl/`` or ``image/``
+            (use :meth:`add` / :meth:`add_image`; :meth:`finish` writes those).
+        data : bytes
+
+        Returns
+        -------
+        Path
+            Where the file will be once the recording is finished.
+        """
+        if self._done:
+            raise WorkbenchError(f"{self.out_dir}: writer already finished")
+        if not isinstance(data, (bytes, bytearray, memoryview)):
+            raise WorkbenchError(f"write_file({relpath!s}): data must be bytes, got "
+                                 f"{type(data).__name__}")
+        rel = Path(relpath)
+        parts = rel.parts
+        if (not parts or rel.is_absolute() or rel.drive or ".." in parts
+                or any(p in ("", ".") for p in parts)):
+            raise WorkbenchError(
+                f"write_file: {str(relpath)!r} must be a relative path inside the recording")
+        if parts[0] in (PCL_DIR, IMAGE_DIR) or rel.as_posix() == GROUND_TRUTH:
+            raise WorkbenchError(
+                f"write_file: {rel.as_posix()!r} is managed by the writer (use add / add_image / "
+                "finish(meta))")
+        target = self.staging / rel
+        target.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(target, bytes(data))
+        return self.out_dir / rel
 
     def write_json(self, name: str, obj: object) -> None:
         """Write an extra JSON file (e.g. ``scene.json``) at the recording's top level."""
@@ -533,6 +867,9 @@ class RecordingWriter:
         if self._done:
             return self.out_dir
         atomic_write_bytes(self.staging / PCL_DIR / TIMESTAMPS, format_timestamps(self._rows).encode())
+        if self._image_rows:
+            atomic_write_bytes(self.staging / IMAGE_DIR / TIMESTAMPS,
+                               format_timestamps(self._image_rows).encode())
         if meta is not None or self._has_gt:
             head = {"format": GROUND_TRUTH_FORMAT, "frame": "lidar", **(meta or {})}
             atomic_write_bytes(self.staging / GROUND_TRUTH, _ground_truth_text(head, self._gt).encode())
