@@ -2,6 +2,15 @@
 boards, intrinsic and LiDAR-camera extrinsic calibration."""
 
 from .boards import Board, BoardDetection, BoardError
+from .intrinsics import (
+    CalibrationError,
+    CalibrationInputError,
+    Coverage,
+    IntrinsicsCalibrator,
+    IntrinsicsResult,
+    calibrate_intrinsics,
+    recalibrate,
+)
 from .models import (
     DISTORTION_MODELS,
     CalibrationFileError,
@@ -14,6 +23,13 @@ __all__ = [
     "Board",
     "BoardDetection",
     "BoardError",
+    "CalibrationError",
+    "CalibrationInputError",
+    "Coverage",
+    "IntrinsicsCalibrator",
+    "IntrinsicsResult",
+    "calibrate_intrinsics",
+    "recalibrate",
     "CalibrationFileError",
     "DISTORTION_MODELS",
     "CameraModel",

@@ -321,13 +321,14 @@ class Board:
         return np.clip(np.rint(img), 0, 255).astype(np.uint8), (float(ox), float(oy))
 
     # ------------------------------------------------------------------ detection
-    def detect(self, image: np.ndarray) -> BoardDetection | None:
+    def detect(self, image: np.ndarray, subpix_window: int | None = None) -> BoardDetection | None:
         """Find the board in an image, with subpixel corners.
 
         Chessboard: ``cv2.findChessboardCorners`` (adaptive threshold, normalised image),
         then ``cv2.cornerSubPix`` with a half-window of ``min(11, ceil(d / 2))`` px (``d``
         the smallest distance between neighbouring corners, as ROS ``camera_calibration``
-        sizes it; 11 is OpenCV's calibration sample). When ``COLS + ROWS`` is odd the board
+        sizes it; 11 is OpenCV's calibration sample, and the two agree on OpenCV's ``left*.jpg``).
+        When ``COLS + ROWS`` is odd the board
         is not symmetric under a half turn, and the order is made to start at the corner
         next to the black outer square, so ids always mean :meth:`object_points`.
         ChArUco: ``cv2.aruco.CharucoDetector.detectBoard`` (its subpixel refinement).
@@ -335,6 +336,11 @@ class Board:
         Parameters
         ----------
         image : (H, W) or (H, W, 3) uint8 (BGR)
+        subpix_window : int, optional
+            Chessboard only: the half-window of ``cornerSubPix`` in pixels instead of the rule
+            above. A window wider than a square takes in neighbouring corners: on
+            ``left02.jpg`` (22 px squares) the default 11 is why OpenCV reports 1.18 px for
+            that view; 5 gives 0.17 px.
 
         Returns
         -------
@@ -343,7 +349,7 @@ class Board:
         """
         gray = _to_gray(image)
         if self.kind == "chessboard":
-            return self._detect_chessboard(gray)
+            return self._detect_chessboard(gray, subpix_window)
         corners, ids, mcorners, mids = self._charuco_detector.detectBoard(gray)
         if ids is None or len(ids) == 0:
             return None
@@ -356,7 +362,7 @@ class Board:
             marker_ids=np.asarray(mids if mids is not None else [], dtype=np.int64).ravel(),
         )
 
-    def _detect_chessboard(self, gray: np.ndarray) -> BoardDetection | None:
+    def _detect_chessboard(self, gray: np.ndarray, subpix_window: int | None) -> BoardDetection | None:
         flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
         found, corners = cv2.findChessboardCorners(gray, (self.cols, self.rows), flags=flags)
         if not found or corners is None:
@@ -366,7 +372,9 @@ class Board:
             np.linalg.norm(np.diff(c, axis=1), axis=2).min(),
             np.linalg.norm(np.diff(c, axis=0), axis=2).min(),
         )
-        win = int(min(11, max(2, np.ceil(0.5 * d))))
+        win = int(min(11, max(2, np.ceil(0.5 * d)))) if subpix_window is None else int(subpix_window)
+        if win < 1:
+            raise BoardError(f"board {self.spec}: subpix_window must be >= 1 px, got {subpix_window}")
         crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 1e-4)
         refined = cv2.cornerSubPix(gray, corners.astype(np.float32), (win, win), (-1, -1), crit)
         pts = refined.reshape(-1, 2).astype(np.float64)
