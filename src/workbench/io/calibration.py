@@ -225,12 +225,12 @@ class _OpenCVMatrix:
         self.line = line
 
 
-def _fs_loader() -> YAML:
+def _fs_loader(line_offset: int) -> YAML:
     y = YAML(typ="safe", pure=True)
 
     def construct(constructor: Any, node: Any) -> _OpenCVMatrix:
         return _OpenCVMatrix(constructor.construct_mapping(node, deep=True),
-                             node.start_mark.line + 1)
+                             node.start_mark.line + 1 + line_offset)
 
     for tag in ("opencv-matrix", "opencv-nd-matrix"):
         y.constructor.add_constructor(f"tag:yaml.org,2002:{tag}", construct)
@@ -318,7 +318,7 @@ def load_opencv_yaml(path: str | os.PathLike) -> dict[str, Any]:
     elif not text.strip():
         raise CalibrationFileError(p, "", "empty file")
     try:
-        doc = _fs_loader().load("\n".join(lines))
+        doc = _fs_loader(offset).load("\n".join(lines))
     except YAMLError as exc:
         raise _yaml_error(p, exc, offset) from None
     if not isinstance(doc, Mapping):
