@@ -145,3 +145,12 @@ def test_detect_none_and_bad_image():
 def test_outline_and_extent():
     assert np.allclose(CHESS.extent(), (-0.025, -0.025, 0.225, 0.15))  # 10 x 7 squares
     assert np.allclose(CHARUCO.outline(0.01)[2], [0.21, 0.29, 0])
+
+
+def test_chessboard_order_check_sees_a_reversed_detection():
+    # what detect() does when findChessboardCorners starts at the far end of the board
+    img, origin = CHESS.render(700.0)
+    img = cv2.GaussianBlur(img, (0, 0), 1.0)
+    det = CHESS.detect(img)
+    assert not CHESS._starts_at_white(img, det.corners)
+    assert CHESS._starts_at_white(img, det.corners[::-1].copy())

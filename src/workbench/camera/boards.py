@@ -330,7 +330,7 @@ class Board:
         sizes it; 11 is OpenCV's calibration sample, and the two agree on OpenCV's ``left*.jpg``).
         When ``COLS + ROWS`` is odd the board
         is not symmetric under a half turn, and the order is made to start at the corner
-        next to the black outer square, so ids always mean :meth:`object_points`.
+        whose outer diagonal square is black, so ids always mean :meth:`object_points`.
         ChArUco: ``cv2.aruco.CharucoDetector.detectBoard`` (its subpixel refinement).
 
         Parameters
@@ -383,14 +383,19 @@ class Board:
         return BoardDetection(corners=pts, ids=np.arange(len(pts), dtype=np.int64))
 
     def _starts_at_white(self, gray: np.ndarray, pts: np.ndarray) -> bool:
-        """True when the outer square diagonal from corner 0 is brighter than the one inside."""
+        """True when the outer square diagonal from corner 0 is brighter than its neighbour.
+
+        Around an inner corner, diagonal squares share a colour: the outer diagonal square
+        (black in this board's frame) is compared with the square beside it along the first
+        row (white), both sampled at their centres.
+        """
         c = pts.reshape(self.rows, self.cols, 2)
         dx = c[0, 1] - c[0, 0]
         dy = c[1, 0] - c[0, 0]
-        outside = c[0, 0] - 0.5 * (dx + dy)
-        inside = c[0, 0] + 0.5 * (dx + dy)
+        diagonal = c[0, 0] - 0.5 * (dx + dy)
+        beside = c[0, 0] + 0.5 * (dx - dy)
         r = max(1, int(0.15 * min(np.linalg.norm(dx), np.linalg.norm(dy))))
-        return _patch_mean(gray, outside, r) > _patch_mean(gray, inside, r)
+        return _patch_mean(gray, diagonal, r) > _patch_mean(gray, beside, r)
 
 
 def _patch_mean(gray: np.ndarray, xy: np.ndarray, r: int) -> float:

@@ -513,6 +513,8 @@ class IntrinsicsCalibrator:
                 sd = np.asarray(sd_int, dtype=float).ravel()
                 std = {"fx": sd[0], "fy": sd[1], "cx": sd[2], "cy": sd[3]}
                 std = {k: float(v) for k, v in std.items()}
+                if self.fix_aspect:  # fx = (fx / fy) fy: one parameter
+                    std["fx"] = std["fy"] * float(K[0, 0] / K[1, 1])
         except cv2.error as exc:
             msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else "cv2.error"
             raise CalibrationError(
