@@ -1,0 +1,486 @@
+"""Targetless refinement of LiDAR-camera extrinsics: LiDAR discontinuities onto image edges.
+
+From a starting guess, the LiDAR's depth discontinuities (the near side of a range jump between
+neighbouring points of a scan line: object outlines) and intensity discontinuities (a reflectance
+step on one surface: lane markings, signs) are projected into each image and pulled onto the
+image's edges, as livox_camera_calib and direct_visual_lidar_calibration do:
+
+.. math::
+
+    \\hat T = \\arg\\min_T \\sum_f \\sum_{p \\in E_f}
+    \\min\\big(D_f(\\pi(T p)),\\, c\\big)^2
+
+where ``D_f`` is the distance transform of the Canny edges of image ``f`` (pixels to the nearest
+edge) and ``c`` the cap of the current level (coarse to fine: a point farther than ``c`` px from
+any edge stops pulling). A coarse grid over the rotation around the guess picks the starting
+points of the continuous solve (``scipy.optimize.least_squares``), so a guess a few degrees off
+does not end in the nearest wrong minimum. The uncertainty is a block bootstrap: the edge points
+are resampled by image tiles (neighbouring edge points are not independent) and the solve
+repeated from the solution.
+
+Scan lines: a ``ring`` field when the cloud has one; else, for a cloud in scan order (KITTI's
+velodyne files), a new line starts where the azimuth wraps; else rings are the clusters of the
+elevation angle.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+
+import cv2
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..errors import ShapeError
+from ..geometry import check_transform
+from ..types import Cloud
+from .extrinsics import (
+    POOR_ROT_DEG,
+    POOR_TRANS_M,
+    ExtrinsicsError,
+    ExtrinsicsResult,
+    check_overlap,
+    perturb_transform,
+)
+from .models import CameraModel
+
+__all__ = ["scan_lines", "lidar_edge_points", "image_edge_distance", "refine_extrinsics",
+           "MIN_REFINE_FRAMES"]
+
+#: Fewest frames the refine accepts by default (one frame rarely constrains all six axes).
+MIN_REFINE_FRAMES = 1
+
+
+def scan_lines(points: np.ndarray, ring: np.ndarray | None = None) -> np.ndarray:
+    """Order of the points along their scan lines and the line id of each.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray
+        LiDAR points (sensor frame, x forward, z up).
+    ring : (N,) ndarray, optional
+        Laser index per point.
+
+    Returns
+    -------
+    (N,) int ndarray
+        Line id per point (consecutive points of one line, sorted by azimuth within it when
+        the lines come from ``ring`` or the elevation).
+    order : (N,) int ndarray
+        Index order that walks the lines one after another.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    az = np.arctan2(pts[:, 1], pts[:, 0])
+    n = len(pts)
+    if ring is None and n > 100:
+        d = np.diff(az)
+        wraps = np.flatnonzero(np.abs(d) > np.pi)
+        small = np.median(np.abs(d)) < np.radians(1.0)
+        if small and 4 <= len(wraps) <= 512:
+            line = np.zeros(n, np.int64)
+            line[wraps + 1] = 1
+            return np.cumsum(line), np.arange(n)
+    if ring is None:
+        el = np.degrees(np.arctan2(pts[:, 2], np.hypot(pts[:, 0], pts[:, 1])))
+        bins = np.round(el / 0.05).astype(np.int64)
+        lo = bins.min() if n else 0
+        occ = np.bincount(bins - lo) > 0
+        # clusters of occupied elevation bins separated by at least one empty bin
+        starts = np.concatenate([[0], np.flatnonzero(occ[1:] & ~occ[:-1]) + 1])
+        cluster_of_bin = np.searchsorted(starts, np.arange(len(occ)), side="right") - 1
+        ring = cluster_of_bin[bins - lo]
+    ring = np.asarray(ring).astype(np.int64).reshape(-1)
+    if len(ring) != n:
+        raise ShapeError(f"ring: expected {n} values, got {len(ring)}")
+    order = np.lexsort((az, ring))
+    return ring[order][np.argsort(order)], order
+
+
+def lidar_edge_points(cloud: Cloud | np.ndarray, *, depth_jump: float = 0.5,
+                      depth_jump_rel: float = 0.1, intensity_jump: float | None = None,
+                      max_range: float = 60.0, min_range: float = 1.0) -> tuple[np.ndarray,
+                                                                                 np.ndarray]:
+    """Depth and intensity discontinuities of a scan.
+
+    Along each scan line (:func:`scan_lines`), neighbouring points ``a, b`` (angular gap at
+    most three times the line's typical step) form a depth edge when their ranges differ by
+    more than ``max(depth_jump, depth_jump_rel * min(r_a, r_b))``; the nearer point is kept
+    (it lies on the occluding outline). They form an intensity edge when their ranges agree
+    within ``depth_jump_rel`` and their intensities differ by more than ``intensity_jump``; the
+    midpoint is kept.
+
+    Parameters
+    ----------
+    cloud : Cloud or (N, 3) ndarray
+        A scan; its ``ring`` and ``intensity`` fields are used when present.
+    depth_jump, depth_jump_rel : float
+        Absolute (m) and relative range step of a depth edge.
+    intensity_jump : float, optional
+        Intensity step of an intensity edge (same unit as the field); default: 3 times the
+        median absolute step between neighbours. Intensity edges need an ``intensity`` field.
+    max_range, min_range : float
+        Points outside this range (m) are ignored.
+
+    Returns
+    -------
+    points : (M, 3) ndarray
+        Edge points in the LiDAR frame.
+    kind : (M,) int ndarray
+        0 for a depth edge, 1 for an intensity edge.
+    """
+    if isinstance(cloud, Cloud):
+        pts = np.asarray(cloud.points, dtype=np.float64)
+        ring = cloud.fields.get("ring")
+        inten = cloud.fields.get("intensity")
+    else:
+        pts = np.asarray(cloud, dtype=np.float64)
+        ring = inten = None
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ShapeError(f"cloud: expected points of shape (N, 3), got {pts.shape}")
+    finite = np.isfinite(pts).all(axis=1)
+    rng_all = np.linalg.norm(pts, axis=1)
+    keep = finite & (rng_all >= min_range) & (rng_all <= max_range)
+    if keep.sum() < 3:
+        return np.zeros((0, 3)), np.zeros(0, np.int64)
+    lines, order = scan_lines(pts[finite], None if ring is None else np.asarray(ring)[finite])
+    idx = np.flatnonzero(finite)[order]
+    lines = lines[order]
+    p = pts[idx]
+    r = rng_all[idx]
+    k = keep[idx]
+    az = np.arctan2(p[:, 1], p[:, 0])
+    m = len(p)
+    same = (lines[1:] == lines[:-1]) & k[1:] & k[:-1]
+    gap = np.abs(np.angle(np.exp(1j * (az[1:] - az[:-1]))))
+    step = np.median(gap[same]) if same.any() else 0.0
+    near = same & (gap <= 3 * max(step, 1e-4))  # near[i]: points i and i+1 are neighbours
+    link = np.concatenate([near, [False, False, False]])  # link[i] for i >= m-1 is False
+
+    def linked(i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """Points i..j (i <= j, arrays) are a chain of neighbours."""
+        ok = np.ones(len(i), bool)
+        for d in range(int((j - i).max()) if len(i) else 0):
+            ii = i + d
+            ok &= np.where((ii >= 0) & (ii < j), link[np.clip(ii, 0, m + 1)], True)
+        return ok & (i >= 0) & (j < m)
+
+    def smooth(i: np.ndarray, j: np.ndarray, tol: float) -> np.ndarray:
+        """Ranges of points i and j agree within ``tol`` (relative)."""
+        ok = (i >= 0) & (j < m) & (j >= 0) & (i < m)
+        ic, jc = np.clip(i, 0, m - 1), np.clip(j, 0, m - 1)
+        return ok & (np.abs(r[ic] - r[jc]) <= tol * np.minimum(r[ic], r[jc]))
+
+    ra, rb = r[:-1], r[1:]
+    rmin = np.minimum(ra, rb)
+    jump = np.abs(ra - rb) > np.maximum(depth_jump, depth_jump_rel * rmin)
+    i = np.flatnonzero(near & jump)
+    first_nearer = ra[i] < rb[i]
+    # near point a, its two neighbours on its own side (a1, a2) and one on the far side (b1)
+    a = np.where(first_nearer, i, i + 1)
+    sgn = np.where(first_nearer, -1, 1)
+    a1, a2 = a + sgn, a + 2 * sgn
+    b = np.where(first_nearer, i + 1, i)
+    b1 = b - sgn
+    lo = np.minimum.reduce([a2, b1])
+    hi = np.maximum.reduce([a2, b1])
+    b1c = np.clip(b1, 0, m - 1)
+    far_thr = np.maximum(depth_jump, depth_jump_rel * r[a])
+    clean = (linked(lo, hi) & smooth(a, a1, 0.03) & smooth(a1, a2, 0.03)
+             & (r[b1c] - r[a] > far_thr))
+    out = [p[np.unique(a[clean])]]
+    kinds = [np.zeros(len(out[0]), np.int64)]
+    if inten is not None:
+        I = np.asarray(inten, dtype=np.float64).reshape(-1)[idx]
+        dI = np.abs(I[1:] - I[:-1])
+        flat = near & (np.abs(ra - rb) < 0.02 * rmin)
+        thr = intensity_jump
+        if thr is None:
+            thr = 4.0 * float(np.median(dI[flat])) if flat.any() else np.inf
+            thr = max(thr, 1e-6)
+        i = np.flatnonzero(flat & (dI > thr))
+        lo, hi = i - 1, i + 2
+        ok = linked(lo, hi) & smooth(lo, hi, 0.03)
+        ic = np.clip(i, 1, m - 3)
+        # a clean step: each side is flat in intensity compared with the step
+        step_i = dI[ic]
+        ok &= (np.abs(I[ic] - I[ic - 1]) < step_i / 2) & (np.abs(I[ic + 1] - I[ic + 2]) < step_i / 2)
+        ie = i[ok]
+        mid = 0.5 * (p[ie] + p[ie + 1])
+        out.append(mid)
+        kinds.append(np.ones(len(mid), np.int64))
+    return np.concatenate(out), np.concatenate(kinds)
+
+
+def image_edge_distance(image: np.ndarray, *, blur: float = 1.0, low: float | None = None,
+                        high: float | None = None, across_rows: float | None = None,
+                        min_length: int = 40
+                        ) -> np.ndarray:
+    """Distance (px) from every pixel to the nearest Canny edge of an image.
+
+    Parameters
+    ----------
+    image : (H, W) or (H, W, 3) uint8 ndarray
+        Grey or BGR image.
+    blur : float
+        Gaussian sigma (px) before Canny.
+    low, high : float, optional
+        Canny hysteresis thresholds; default from the median gradient magnitude.
+
+    Returns
+    -------
+    (H, W) float32 ndarray
+    """
+    img = np.asarray(image)
+    if img.ndim == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    if img.ndim != 2:
+        raise ShapeError(f"image: expected (H, W) or (H, W, 3), got {np.asarray(image).shape}")
+    if img.dtype != np.uint8:
+        img = cv2.normalize(img.astype(np.float32), None, 0, 255, cv2.NORM_MINMAX).astype(
+            np.uint8)
+    if blur > 0:
+        img = cv2.GaussianBlur(img, (0, 0), blur)
+    if low is None or high is None:
+        gx = cv2.Sobel(img, cv2.CV_32F, 1, 0)
+        gy = cv2.Sobel(img, cv2.CV_32F, 0, 1)
+        mag = np.hypot(gx, gy)
+        med = float(np.median(mag[mag > 0])) if (mag > 0).any() else 1.0
+        low = 1.0 * med if low is None else low
+        high = 3.0 * med if high is None else high
+    edges = cv2.Canny(img, low, high, L2gradient=True)
+    if min_length > 0:
+        # drop short edge fragments (foliage, texture): they pull points without meaning
+        n, lab, stats, _ = cv2.connectedComponentsWithStats((edges > 0).astype(np.uint8), 8)
+        extent = np.maximum(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT])
+        keep = extent >= min_length
+        keep[0] = False
+        edges = np.where(keep[lab], 255, 0).astype(np.uint8)
+    if across_rows is not None:
+        # keep edges a horizontal scan line crosses: |gx| >= across_rows * |gy|
+        gx = cv2.Sobel(img, cv2.CV_32F, 1, 0)
+        gy = cv2.Sobel(img, cv2.CV_32F, 0, 1)
+        edges = np.where(np.abs(gx) >= across_rows * np.abs(gy), edges, 0).astype(np.uint8)
+    return cv2.distanceTransform(np.where(edges > 0, 0, 255).astype(np.uint8), cv2.DIST_L2, 5)
+
+
+def _sample(field: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Bilinear samples of a (H, W) field at (N, 2) pixels (clamped to the image)."""
+    h, w = field.shape
+    u = np.clip(uv[:, 0], 0, w - 1.001)
+    v = np.clip(uv[:, 1], 0, h - 1.001)
+    u0 = u.astype(np.int64)
+    v0 = v.astype(np.int64)
+    fu = u - u0
+    fv = v - v0
+    f00 = field[v0, u0]
+    f01 = field[v0, u0 + 1]
+    f10 = field[v0 + 1, u0]
+    f11 = field[v0 + 1, u0 + 1]
+    return (f00 * (1 - fu) + f01 * fu) * (1 - fv) + (f10 * (1 - fu) + f11 * fu) * fv
+
+
+class _Problem:
+    """Edge points and distance fields of all frames, evaluated for a perturbation."""
+
+    def __init__(self, camera, T0, edges, fields, margin):
+        self.camera = camera
+        self.T0 = T0
+        self.fields = fields
+        self.margin = margin
+        self.edges = edges  # list of (M_f, 3)
+        self.sel = [np.ones(len(e), bool) for e in edges]
+        self.trans_prior_m = None
+        self.x_prior = np.zeros(6)
+
+    def project(self, x):
+        T = perturb_transform(self.T0, x)
+        out = []
+        for e, s in zip(self.edges, self.sel):
+            pc = e[s] @ T[:3, :3].T + T[:3, 3]
+            pc[:, 2] = np.maximum(pc[:, 2], 1e-3)
+            out.append(self.camera.project(pc)[0])
+        return out
+
+    def select_inside(self, x):
+        """Keep the edge points that project inside the image (with a margin) at ``x``."""
+        T = perturb_transform(self.T0, x)
+        w, h = self.camera.size
+        m = self.margin
+        for i, e in enumerate(self.edges):
+            pc = e @ T[:3, :3].T + T[:3, 3]
+            uv, ok = self.camera.project(pc)
+            self.sel[i] = ok & (uv[:, 0] >= m) & (uv[:, 0] < w - m) & (uv[:, 1] >= m) & (
+                uv[:, 1] < h - m)
+
+    def residuals(self, x, cap, weights=None, prior=True):
+        res = [np.minimum(_sample(f, uv), cap) for f, uv in zip(self.fields, self.project(x))]
+        r = np.concatenate(res) if res else np.zeros(0)
+        r = r if weights is None else r * weights
+        if prior and self.trans_prior_m is not None:
+            # Gaussian prior on the translation change: one prior sigma costs as much as
+            # one pixel of extra distance on every point
+            w = np.sqrt(max(len(r), 1)) / self.trans_prior_m
+            r = np.concatenate([r, w * (np.asarray(x[3:]) - self.x_prior[3:])])
+        return r
+
+
+#: Units of the solver's variables: 0.01 rad and 0.01 m (so one finite-difference step is the
+#: same fraction of a pixel-scale change on both).
+_SCALE = np.array([1e-2] * 3 + [1e-2] * 3)
+
+
+def _solve(prob: _Problem, x0: np.ndarray, caps: Sequence[float], weights=None,
+           max_nfev: int = 60) -> tuple[np.ndarray, float]:
+    z = np.asarray(x0, dtype=np.float64) / _SCALE
+    for cap in caps:
+        sol = least_squares(lambda zz: prob.residuals(zz * _SCALE, cap, weights), z,
+                            method="trf", diff_step=0.05, max_nfev=max_nfev)
+        z = sol.x
+    x = z * _SCALE
+    r = prob.residuals(x, caps[-1], weights, prior=False)
+    return x, float(np.mean(r ** 2))
+
+
+def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
+                      camera: CameraModel, T_init: np.ndarray, *,
+                      frame_names: Sequence[str] | None = None,
+                      grid_deg: float = 2.0, grid_steps: int = 5, n_starts: int = 3,
+                      caps: Sequence[float] = (20.0, 8.0, 4.0),
+                      use_intensity: bool = True, n_bootstrap: int = 20, seed: int = 0,
+                      min_frames: int = MIN_REFINE_FRAMES, max_points_per_frame: int = 6000,
+                      poor_rot_deg: float = POOR_ROT_DEG, poor_trans_m: float = POOR_TRANS_M,
+                      trans_prior_m: float | None = 0.05,
+                      edge_kwargs: dict | None = None, progress: bool = False
+                      ) -> ExtrinsicsResult:
+    """Refine ``T_cam_lidar`` without a target by aligning LiDAR discontinuities with image
+    edges over several frames (module doc for the cost).
+
+    Parameters
+    ----------
+    frames : sequence of (image, cloud)
+        Each an (H, W[, 3]) uint8 image (BGR) and the LiDAR scan taken with it.
+    camera : CameraModel
+        The camera of the images (its optical frame is the frame of ``T_cam_lidar``).
+    T_init : (4, 4) ndarray
+        Starting guess.
+    grid_deg, grid_steps : float, int
+        The coarse rotation grid: ``grid_steps`` values per axis over +-``grid_deg`` degrees.
+    n_starts : int
+        Best grid cells refined continuously.
+    caps : sequence of float
+        Truncation (px) of the edge distance, coarse to fine.
+    use_intensity : bool
+        Add intensity discontinuities to the depth discontinuities.
+    n_bootstrap : int
+        Bootstrap repetitions of the uncertainty (0: Gauss-Newton covariance only).
+    seed : int
+        Seed of the point subsampling and the bootstrap.
+    max_points_per_frame : int
+        Edge points kept per frame (random subset) to bound the cost of one evaluation.
+
+    Returns
+    -------
+    ExtrinsicsResult
+        ``residual`` = RMS capped edge distance (px) at the finest level;
+        ``details["ms_per_frame"]``: wall time of the solve per frame (bootstrap excluded).
+
+    Raises
+    ------
+    ExtrinsicsError
+        Fewer than ``min_frames`` frames, a cloud that does not overlap its image, or no edge
+        points.
+    """
+    T0 = check_transform(T_init, "T_init")
+    frames = list(frames)
+    if len(frames) < max(min_frames, 1):
+        raise ExtrinsicsError(
+            f"refine: need at least {max(min_frames, 1)} frames, got {len(frames)}")
+    names = list(frame_names) if frame_names is not None else [str(i) for i in range(len(frames))]
+    rng = np.random.default_rng(seed)
+    t_start = time.perf_counter()
+    edges, fields = [], []
+    n_depth = n_int = 0
+    for name, (image, cloud) in zip(names, frames):
+        img = np.asarray(image)
+        if img.shape[:2] != (camera.height, camera.width):
+            raise ShapeError(f"frame {name}: image is {img.shape[1]}x{img.shape[0]}, the camera "
+                             f"is {camera.width}x{camera.height}")
+        pts = cloud.points if isinstance(cloud, Cloud) else np.asarray(cloud, dtype=np.float64)
+        check_overlap(camera, T0, pts, name=f"frame {name}: cloud")
+        cl = cloud if use_intensity else (cloud.points if isinstance(cloud, Cloud) else cloud)
+        e, kind = lidar_edge_points(cl, **(edge_kwargs or {}))
+        # keep edges that can land in the image (a generous margin for the guess being off)
+        pc = e @ T0[:3, :3].T + T0[:3, 3]
+        uv, ok = camera.project(pc)
+        pad = 0.1 * camera.width
+        inside = ok & (uv[:, 0] > -pad) & (uv[:, 0] < camera.width + pad) & (
+            uv[:, 1] > -pad) & (uv[:, 1] < camera.height + pad)
+        e, kind = e[inside], kind[inside]
+        if len(e) > max_points_per_frame:
+            pick = rng.choice(len(e), max_points_per_frame, replace=False)
+            e, kind = e[pick], kind[pick]
+        n_depth += int((kind == 0).sum())
+        n_int += int((kind == 1).sum())
+        edges.append(e)
+        fields.append(image_edge_distance(img))
+    if sum(len(e) for e in edges) < 50:
+        raise ExtrinsicsError(
+            f"refine: only {sum(len(e) for e in edges)} LiDAR edge points fall in the images; "
+            "need scenes with depth or intensity discontinuities")
+    prob = _Problem(camera, T0, edges, fields, margin=2.0)
+    prob.trans_prior_m = trans_prior_m
+    prob.select_inside(np.zeros(6))
+
+    # coarse grid over the rotation (translation of a few cm moves far points much less)
+    g = np.radians(np.linspace(-grid_deg, grid_deg, grid_steps)) if grid_steps > 1 else [0.0]
+    W = np.array(np.meshgrid(g, g, g, indexing="ij")).reshape(3, -1).T
+    costs = np.array([np.mean(prob.residuals(np.r_[w, 0, 0, 0], caps[0]) ** 2) for w in W])
+    starts = W[np.argsort(costs)[:max(n_starts, 1)]]
+    best = None
+    for w in starts:
+        x0 = np.r_[w, 0.0, 0.0, 0.0]
+        prob.select_inside(np.zeros(6))
+        x, cost = _solve(prob, x0, caps)
+        if best is None or cost < best[1]:
+            best = (x, cost)
+    x = best[0]
+    # final: re-select the points inside at the solution and polish at the finest level
+    prob.select_inside(x)
+    x, _ = _solve(prob, x, caps[-1:])
+    T = perturb_transform(T0, x)
+    t_solve = time.perf_counter() - t_start
+
+    # uncertainty: block bootstrap over 64-px image tiles of every frame, re-solved from T
+    prob2 = _Problem(camera, T, edges, fields, margin=2.0)
+    prob2.select_inside(np.zeros(6))
+    r_final = prob2.residuals(np.zeros(6), caps[-1])
+    tiles = []
+    for fi, uv in enumerate(prob2.project(np.zeros(6))):
+        tiles.append(fi * 10 ** 6 + (uv[:, 1] // 64).astype(np.int64) * 1000
+                     + (uv[:, 0] // 64).astype(np.int64))
+    tiles = np.concatenate(tiles) if tiles else np.zeros(0, np.int64)
+    uniq, tile_idx = np.unique(tiles, return_inverse=True)
+    samples = []
+    for _ in range(int(n_bootstrap)):
+        counts = np.bincount(rng.integers(0, len(uniq), len(uniq)), minlength=len(uniq))
+        wts = np.sqrt(counts[tile_idx].astype(np.float64))
+        xb, _ = _solve(prob2, np.zeros(6), caps[-1:], weights=wts, max_nfev=30)
+        samples.append(xb)
+    if len(samples) >= 2:
+        cov = np.cov(np.array(samples).T)
+    else:
+        from .extrinsics import _numeric_jacobian, gauss_newton_covariance
+
+        J = _numeric_jacobian(lambda d: prob2.residuals(d, caps[-1]), np.zeros(6),
+                              steps=(1e-4, 1e-4))
+        cov = gauss_newton_covariance(J, r_final)
+    return ExtrinsicsResult(
+        T_cam_lidar=T, residual=float(np.sqrt(np.mean(r_final ** 2))), residual_unit="px",
+        covariance=cov, frames=names, method="refine", poor_rot_deg=poor_rot_deg,
+        poor_trans_m=poor_trans_m,
+        details={"ms_per_frame": 1000.0 * t_solve / len(frames), "n_edge_points": n_depth + n_int,
+                 "n_depth_edges": n_depth, "n_intensity_edges": n_int,
+                 "n_used": int(len(r_final)), "start_cost": float(np.mean(
+                     _Problem(camera, T0, edges, fields, 2.0).residuals(np.zeros(6), caps[-1])
+                     ** 2)), "final_cost": float(np.mean(r_final ** 2))})
