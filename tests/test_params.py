@@ -405,7 +405,8 @@ def test_schema_defaults_equal_the_deployed_file(ref_path):
                 value = written[spec.name]
                 if spec.type is float and isinstance(value, str):  # YAML 1.1 reads 2e8 so
                     value = float(value)
-                assert value == spec.default, (ns, node, spec.name)
+                default = list(spec.default) if spec.type is list else spec.default
+                assert value == default, (ns, node, spec.name)
                 assert type(value) is spec.type or (spec.type is float and spec.name == "agg_window")
 
 
@@ -413,7 +414,9 @@ def test_specs_metadata():
     for cls in NODE_SCHEMAS.values():
         for spec in specs(cls):
             assert isinstance(spec, ParamSpec)
-            assert spec.type in (bool, int, float, str)
+            assert spec.type in (bool, int, float, str, list)
+            if spec.type is list:  # K, D of projection_node: a fixed number of floats
+                assert spec.item_type is float and len(spec.default) == spec.length
             assert spec.help and spec.help.endswith(".")
             if spec.type in (int, float) and spec.name not in ("filter_x_min",):
                 assert spec.unit

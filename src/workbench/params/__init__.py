@@ -1,8 +1,9 @@
 """Deployed-node parameter schemas and the ROS 2 params YAML round trip.
 
 - :mod:`.schema`: one frozen dataclass per deployed node
-  (:class:`PclPreprocessingParams`, :class:`ClusteringParams`), its metadata as
-  :class:`ParamSpec` records (:func:`specs`) and validation.
+  (:class:`PclPreprocessingParams`, :class:`ClusteringParams`, :class:`ProjectionParams`),
+  its metadata as :class:`ParamSpec` records (:func:`specs`) and validation; the camera of
+  ``projection_node`` to and from a :class:`~workbench.camera.CameraModel`.
 - :mod:`.rosyaml`: :class:`ParamsFile`, which reads a params file with ROS 2's
   typing rules and edits values in place (byte-identical round trip).
 """
@@ -22,7 +23,10 @@ from .schema import (
     NodeParams,
     ParamSpec,
     PclPreprocessingParams,
+    ProjectionParams,
+    camera_from_projection_params,
     check_value,
+    projection_params_from_camera,
     schema_for,
     specs,
     validate,
@@ -37,10 +41,13 @@ __all__ = [
     "ParamsFile",
     "PclPreprocessingParams",
     "Problem",
+    "ProjectionParams",
+    "camera_from_projection_params",
     "check_value",
     "format_value",
     "load_node_params",
     "parse_ros_value",
+    "projection_params_from_camera",
     "ros_scalar",
     "schema_for",
     "specs",

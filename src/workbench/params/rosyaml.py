@@ -192,10 +192,10 @@ def _ros_type(value: object) -> str:
 
 
 def _same(a: object, b: object) -> bool:
-    """Equal values of the same ROS type (NaN equals NaN; 1 and 1.0 differ)."""
-    if isinstance(a, list) or isinstance(b, list):
+    """Equal values of the same ROS type (NaN equals NaN; 1 and 1.0 differ; a tuple is a list)."""
+    if isinstance(a, list | tuple) or isinstance(b, list | tuple):
         return (
-            isinstance(a, list) and isinstance(b, list) and len(a) == len(b)
+            isinstance(a, list | tuple) and isinstance(b, list | tuple) and len(a) == len(b)
             and all(_same(x, y) for x, y in zip(a, b, strict=True))
         )
     if type(a) is not type(b):
@@ -567,7 +567,7 @@ def show_value(value: object) -> str:
     """
     if value is None:
         return "(absent)"
-    if isinstance(value, list):
+    if isinstance(value, list | tuple):
         return "[" + ", ".join(show_value(v) for v in value) + "]"
     if isinstance(value, str):
         return _double_quoted(value)
@@ -1075,6 +1075,9 @@ class ParamsFile:
             msg = check_value(spec, value)
             if msg is not None:
                 raise ParamsError(f"{path}: {msg}")
+            if spec.type is list:  # a list key is written with its element type: [1.0, 0.0]
+                items = value.tolist() if type(value).__name__ == "ndarray" else value
+                return [spec.item_type(v) for v in items]
             return spec.type(value)
         new = _normalise(value, path)
         if old is None:

@@ -32,9 +32,12 @@ import sys
 import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from ..errors import ParamsError
+
+if TYPE_CHECKING:
+    from ..camera.models import CameraModel
 
 __all__ = [
     "ClusteringParams",
@@ -43,8 +46,11 @@ __all__ = [
     "NodeParams",
     "ParamSpec",
     "PclPreprocessingParams",
+    "ProjectionParams",
     "STANDARD_KEYS",
+    "camera_from_projection_params",
     "check_value",
+    "projection_params_from_camera",
     "schema_for",
     "specs",
     "suggest_key",
@@ -65,11 +71,14 @@ class ParamSpec:
     name : str
         The deployed key name.
     type : type
-        ``bool``, ``int``, ``float`` or ``str``.
+        ``bool``, ``int``, ``float``, ``str``, or ``list`` for an array parameter (a tuple
+        in the schema object, a flow list ``[1.0, 0.0]`` in the file; see ``item_type`` and
+        ``length``).
     default : object
-        The deployed value (``loki_1`` in the reference params file).
+        The deployed value (``loki_1`` in the reference params file); a tuple for a list.
     min, max : float, optional
         Inclusive bounds (``min`` is exclusive when ``exclusive_min``); None when unbounded.
+        For a list they bound every element.
     unit : str
         Unit of the value (``"m"``, ``"ns"``, ``"deg"``, ``"points"``...); empty when none.
     help : str
@@ -80,6 +89,10 @@ class ParamSpec:
         Widget hint: slider / spin-box increment.
     exclusive_min : bool
         True when the value must be strictly greater than ``min`` (e.g. a voxel size > 0).
+    item_type : type, optional
+        For a list: the type of its elements (``float``, ``int``, ``bool`` or ``str``).
+    length : int, optional
+        For a list: the number of elements it must have (None: any non-empty length).
     """
 
     name: str
@@ -92,6 +105,8 @@ class ParamSpec:
     choices: tuple | None = None
     step: float | None = None
     exclusive_min: bool = False
+    item_type: type | None = None
+    length: int | None = None
 
     def range_text(self) -> str:
         """The allowed range as text, e.g. ``"1..179 deg"`` or ``"> 0 m"`` (empty when unbounded)."""
@@ -136,8 +151,13 @@ def param(
     exclusive_min: bool = False,
     choices: tuple | None = None,
     step: float | None = None,
+    length: int | None = None,
 ) -> Any:
-    """A dataclass field carrying a parameter's metadata (see :class:`ParamSpec`)."""
+    """A dataclass field carrying a parameter's metadata (see :class:`ParamSpec`).
+
+    A list parameter is annotated ``tuple[float, ...]`` (its element type) and given a
+    tuple default and, when fixed, its ``length``.
+    """
     meta = {
         "spec": {
             "unit": unit,
@@ -147,6 +167,7 @@ def param(
             "exclusive_min": exclusive_min,
             "choices": choices,
             "step": step,
+            "length": length,
         }
     }
     return field(default=default, metadata=meta)
@@ -158,6 +179,53 @@ def _type_name(t: type) -> str:
 
 def _is_bool(v: object) -> bool:
     return isinstance(v, bool) or type(v).__name__ == "bool_"
+
+
+def _kind(v: object) -> str:
+    """The ROS 2 type name of one list element as Python holds it."""
+    if _is_bool(v):
+        return "bool"
+    if isinstance(v, numbers.Integral):
+        return "int"
+    if isinstance(v, numbers.Real):
+        return "float"
+    if isinstance(v, str):
+        return "str"
+    return type(v).__name__
+
+
+def _plural(t: type | None) -> str:
+    return {float: "floats", int: "integers", bool: "bools", str: "strings"}.get(t, "values")
+
+
+def _check_list(spec: ParamSpec, value: object, ros_file: bool) -> str | None:
+    """:func:`check_value` for a list parameter."""
+    what = f"a list of {spec.length} {_plural(spec.item_type)}" if spec.length else (
+        f"a list of {_plural(spec.item_type)}")
+    if isinstance(value, str | bytes) or not (
+            isinstance(value, list | tuple) or type(value).__name__ == "ndarray"):
+        return f"expected {what}, got {value!r}"
+    items = value.tolist() if type(value).__name__ == "ndarray" else list(value)
+    if any(isinstance(v, list | tuple) for v in items):
+        return f"expected {what}, got a nested list {items!r}"
+    kinds = sorted({_kind(v) for v in items})
+    if len(kinds) > 1 and kinds != ["float", "int"]:
+        return f"ROS 2 rejects a list that mixes {' and '.join(kinds)}"
+    if spec.length is not None and len(items) != spec.length:
+        return f"expected {what}, got {len(items)} values"
+    if not items:
+        return f"expected {what}, got an empty list (ROS 2 cannot type it)"
+    item_spec = dataclasses.replace(spec, type=spec.item_type or float, item_type=None,
+                                    length=None, choices=None)
+    if ros_file and item_spec.type is float and kinds == ["int"]:
+        fixed = "[" + ", ".join(repr(float(v)) for v in items) + "]"
+        return (f"float list given as integers; ROS 2 reads it as an integer array and rclcpp "
+                f"refuses it for a double array parameter: write {fixed}")
+    for i, v in enumerate(items):
+        msg = check_value(item_spec, v)
+        if msg is not None:
+            return f"element {i}: {msg}"
+    return None
 
 
 def check_value(spec: ParamSpec, value: object, *, ros_file: bool = False) -> str | None:
@@ -181,6 +249,8 @@ def check_value(spec: ParamSpec, value: object, *, ros_file: bool = False) -> st
         A message without the key path, e.g. ``"expected int, got '30.5'"``.
     """
     t = spec.type
+    if t is list:
+        return _check_list(spec, value, ros_file)
     if t is bool:
         if not _is_bool(value):
             return f"expected bool, got {value!r}"
@@ -241,7 +311,11 @@ def specs(cls: type) -> list[ParamSpec]:
         meta = f.metadata.get("spec")
         if meta is None:
             continue
-        out.append(ParamSpec(name=f.name, type=hints[f.name], default=f.default, **meta))
+        hint, item = hints[f.name], None
+        if typing.get_origin(hint) in (tuple, list):
+            args = [a for a in typing.get_args(hint) if a is not Ellipsis]
+            hint, item = list, (args[0] if args else float)
+        out.append(ParamSpec(name=f.name, type=hint, default=f.default, item_type=item, **meta))
     cls._specs_cache = tuple(out)
     return out
 
@@ -314,6 +388,9 @@ class NodeParams:
                 object.__setattr__(self, spec.name, int(value))
             elif spec.type is bool:
                 object.__setattr__(self, spec.name, bool(value))
+            elif spec.type is list:
+                items = value.tolist() if type(value).__name__ == "ndarray" else value
+                object.__setattr__(self, spec.name, tuple(spec.item_type(v) for v in items))
         if not errors:
             errors = [str(i) for i in self._cross_checks(self.to_dict()) if i.severity == "error"]
         if errors:
@@ -481,10 +558,144 @@ class ClusteringParams(NodeParams):
         return out
 
 
+@dataclass(frozen=True)
+class ProjectionParams(NodeParams):
+    """Parameters of ``projection_node`` (3D boxes -> 2D boxes in the camera image).
+
+    The node's intrinsics come only from ``K`` (row-major 3x3) and ``D`` (OpenCV
+    plumb_bob k1 k2 p1 p2 k3); its extrinsics from the static transform cloud -> image.
+    Each box's centre and 8 corners are projected with distortion and the 2D box is the
+    integer bounding rectangle of the corners (SEMANTICS.md). Defaults are the deployed
+    values. :func:`projection_params_from_camera` and :func:`camera_from_projection_params`
+    convert to and from :class:`~workbench.camera.CameraModel`.
+
+    Examples
+    --------
+    >>> p = ProjectionParams()
+    >>> p.K[:3], p.D[0]
+    ((531.7944, 0.0, 296.3159), -0.4512)
+    >>> ProjectionParams(K=[500, 0, 320, 0, 500, 240, 0, 0, 1]).K[8]
+    1.0
+    >>> ProjectionParams(K=[500, 0, 320, 0, 500, 240, 0, 0, 2])
+    Traceback (most recent call last):
+    workbench.errors.ParamsError: K: not a camera matrix: K[8] must be 1.0, got 2.0
+    """
+
+    node_name: ClassVar[str] = "projection_node"
+
+    input_topic: str = param("detection/detections_clusters", help="Input topic of the 3D "
+                             "boxes (clustering_node's output).")
+    output_topic: str = param("preprocess/projections", help="Output topic of the 2D boxes "
+                              "(integer bounding rectangle of each box's 8 projected corners).")
+    dbg_img_topic: str = param("preprocess/projection_dbg_img", help="Topic of the debug image "
+                               "with the projected boxes drawn.")
+    output_frame: str = param("image", help="Image frame of the projections; the static "
+                              "transform cloud -> this frame gives the extrinsics.")
+    K: tuple[float, ...] = param(
+        (531.7944, 0.0, 296.3159, 0.0, 530.179, 255.4285, 0.0, 0.0, 1.0), length=9, unit="px",
+        help="Camera matrix row-major [fx, 0, cx, 0, fy, cy, 0, 0, 1]; the node's only "
+        "intrinsics.")
+    D: tuple[float, ...] = param(
+        (-0.4512, 0.7176, -0.0014, 0.0017, -1.2896), length=5,
+        help="Distortion, OpenCV plumb_bob k1 k2 p1 p2 k3 (exactly 5 coefficients).")
+    debug: bool = param(False, help="Verbose logging and debug output.")
+
+    @classmethod
+    def _cross_checks(cls, values: Mapping[str, object]) -> list[Issue]:
+        K = values.get("K")
+        if K is None:
+            return []
+        K = [float(v) for v in K]
+        problems = []
+        if K[8] != 1.0:
+            problems.append(f"K[8] must be 1.0, got {K[8]!r}")
+        for i in (3, 6, 7):
+            if K[i] != 0.0:
+                problems.append(f"K[{i}] must be 0.0, got {K[i]!r}")
+        for i, name in ((0, "fx"), (4, "fy")):
+            if not K[i] > 0:
+                problems.append(f"{name} = K[{i}] must be > 0, got {K[i]!r}")
+        return [Issue(("K",), "not a camera matrix: " + "; ".join(problems))] if problems else []
+
+
+def projection_params_from_camera(
+    cam: CameraModel, base: ProjectionParams | None = None
+) -> ProjectionParams:
+    """The ``K`` and ``D`` of ``projection_node`` from a calibrated camera.
+
+    Parameters
+    ----------
+    cam : CameraModel
+        A ``plumb_bob`` camera (projection_node only takes those 5 coefficients).
+    base : ProjectionParams, optional
+        The other keys (topics, frame, debug); default: the deployed values.
+
+    Returns
+    -------
+    ProjectionParams
+
+    Raises
+    ------
+    ParamsError
+        For a rational_polynomial or equidistant camera, saying so.
+
+    Examples
+    --------
+    >>> from workbench.camera import CameraModel
+    >>> cam = CameraModel([500, 0, 320, 0, 500, 240, 0, 0, 1], [0.1, 0, 0, 0, 0], 640, 480)
+    >>> projection_params_from_camera(cam).D
+    (0.1, 0.0, 0.0, 0.0, 0.0)
+    """
+    from ..camera.models import CameraModel
+
+    if not isinstance(cam, CameraModel):
+        raise ParamsError(f"cam: expected a CameraModel, got {type(cam).__name__}")
+    if cam.distortion_model != "plumb_bob":
+        raise ParamsError(
+            f"D: projection_node only takes 5 plumb_bob coefficients (k1 k2 p1 p2 k3); this "
+            f"camera is {cam.distortion_model} with {len(cam.D)} coefficients (calibrate "
+            "with the plumb_bob model for projection_node)")
+    if base is None:
+        base = ProjectionParams()
+    elif not isinstance(base, ProjectionParams):
+        raise ParamsError(f"base: expected ProjectionParams, got {type(base).__name__}")
+    return dataclasses.replace(base, K=tuple(float(v) for v in cam.K.ravel()),
+                               D=tuple(float(v) for v in cam.D))
+
+
+def camera_from_projection_params(p: ProjectionParams, width: int, height: int) -> CameraModel:
+    """The camera ``projection_node`` projects with (its params hold no image size).
+
+    Parameters
+    ----------
+    p : ProjectionParams
+    width, height : int
+        Image size in pixels (the deployed camera is 640x480).
+
+    Returns
+    -------
+    CameraModel
+        plumb_bob, named after ``output_frame``.
+
+    Examples
+    --------
+    >>> cam = camera_from_projection_params(ProjectionParams(), 640, 480)
+    >>> cam.fx, cam.cy, cam.distortion_model
+    (531.7944, 255.4285, 'plumb_bob')
+    """
+    from ..camera.models import CameraModel
+
+    if not isinstance(p, ProjectionParams):
+        raise ParamsError(f"p: expected ProjectionParams, got {type(p).__name__}")
+    return CameraModel(K=list(p.K), D=list(p.D), width=width, height=height,
+                       distortion_model="plumb_bob", name=p.output_frame)
+
+
 #: Deployed node name -> schema class.
 NODE_SCHEMAS: dict[str, type[NodeParams]] = {
     "pcl_preprocessing_node": PclPreprocessingParams,
     "clustering_node": ClusteringParams,
+    "projection_node": ProjectionParams,
 }
 
 
