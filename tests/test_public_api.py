@@ -26,6 +26,12 @@ PUBLIC = {
     "workbench.ui": ["LidarTuner", "ParamPanel", "param_widgets"],
     "workbench.viz": ["plot_bev", "plot_stages", "plot_sweep"],
     "workbench.cli": ["main"],
+    "workbench.camera.extrinsics": ["ExtrinsicsResult", "ExtrinsicsError",
+                                    "calibrate_extrinsics_points", "perturb_transform",
+                                    "transform_error"],
+    "workbench.io.extrinsics": ["static_transform_line", "T_cam_lidar_from_static_transform",
+                                "urdf_joint", "write_extrinsics_yaml", "read_correspondences",
+                                "export_extrinsics"],
 }
 
 
@@ -43,4 +49,4 @@ def test_every_cli_command_is_registered():
     from workbench.cli import build_parser
 
     sub = next(a for a in build_parser()._actions if a.dest == "command")
-    assert set(sub.choices) == {"sim", "lidar", "params", "demo", "bench"}
+    assert set(sub.choices) == {"sim", "lidar", "params", "demo", "calibrate", "bench"}
