@@ -9,7 +9,7 @@ demo:
 	$(VENV)/bin/workbench demo --data data/sample --out out/demo
 
 test:
-	@bash tools/setup.sh --with-pcl
+	@bash tools/setup.sh --with-pcl --with-browser
 	$(PY) -m pytest -q
 
 bench:

@@ -2,15 +2,20 @@
 # Set up what `make demo` and `make test` need on a fresh machine:
 #  - system libraries (libusb-1.0-0 for Open3D; pcl-tools for the parity tests with --with-pcl),
 #    installed with apt when run as root, otherwise a clear message with the command to run;
-#  - a virtual environment in .venv with the pinned versions of requirements.lock.
+#  - a virtual environment in .venv with the pinned versions of requirements.lock, and a
+#    JupyterLab in it that opens with no dialog (see configure_jupyter below);
+#  - with --with-browser: Debian's chromium and chromium-driver for the browser test
+#    (installed with apt when run as root; otherwise the test skips saying so).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 PYTHON=${PYTHON:-python3.11}
 WITH_PCL=0
+WITH_BROWSER=0
 for arg in "$@"; do
   case "$arg" in
     --with-pcl) WITH_PCL=1 ;;
+    --with-browser) WITH_BROWSER=1 ;;
     *) echo "setup.sh: unknown option $arg" >&2; exit 2 ;;
   esac
 done
@@ -23,6 +28,10 @@ have_lib 'libgomp.so.1' || missing+=(libgomp1)
 if [ "$WITH_PCL" = 1 ] && ! command -v pcl_voxel_grid >/dev/null 2>&1; then
   missing+=(pcl-tools)
 fi
+if [ "$WITH_BROWSER" = 1 ]; then
+  [ -x /usr/bin/chromium ] || missing+=(chromium)
+  [ -x /usr/bin/chromedriver ] || missing+=(chromium-driver)
+fi
 
 if [ ${#missing[@]} -gt 0 ]; then
   if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
@@ -32,14 +41,17 @@ if [ ${#missing[@]} -gt 0 ]; then
     apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
   else
     required=()
-    for p in "${missing[@]}"; do [ "$p" != pcl-tools ] && required+=("$p"); done
+    for p in "${missing[@]}"; do
+      case "$p" in pcl-tools|chromium|chromium-driver) ;; *) required+=("$p") ;; esac
+    done
     if [ ${#required[@]} -gt 0 ]; then
       echo "setup: missing system packages: ${required[*]}" >&2
       echo "setup: run:  sudo apt-get install -y ${missing[*]}" >&2
       exit 1
     fi
-    echo "setup: pcl-tools not installed: the PCL parity tests will be skipped." >&2
-    echo "setup: to run them:  sudo apt-get install -y pcl-tools" >&2
+    echo "setup: optional tools not installed: ${missing[*]}; the tests that need them" \
+      "(PCL parity, browser check) will be skipped." >&2
+    echo "setup: to run them:  sudo apt-get install -y ${missing[*]}" >&2
   fi
 fi
 
@@ -65,3 +77,33 @@ if [ ! -f "$stamp" ] || [ requirements.lock -nt "$stamp" ] || [ pyproject.toml -
   .venv/bin/python -m ipykernel install --sys-prefix --name python3 >/dev/null
   touch "$stamp"
 fi
+
+# JupyterLab in .venv opens with no dialog. dash (pulled in by open3d) installs a source
+# extension (share/jupyter/lab/extensions/dash-jupyterlab.tgz) that the prebuilt JupyterLab
+# does not contain, so every start asked "Build Recommended: @plotly/dash-jupyterlab needs to
+# be included in build", and a rebuild needs node and the network. The workbench does not use
+# dash: turn the build check off (page_config.json of the environment), and the news / update
+# checks, which reach out to the internet (settings overrides). Merged into existing files,
+# run every time (cheap), so `jupyter lab notebooks/` from the README shows no dialog.
+configure_jupyter() {
+  .venv/bin/python - <<'PY'
+import json
+import sys
+from pathlib import Path
+
+def merge(path, values):
+    path = Path(sys.prefix) / path
+    data = json.loads(path.read_text()) if path.exists() else {}
+    merged = {**data, **{k: ({**data.get(k, {}), **v} if isinstance(v, dict) else v)
+                         for k, v in values.items()}}
+    if merged != data:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(merged, indent=2) + "\n")
+
+merge("etc/jupyter/labconfig/page_config.json", {"buildCheck": False})
+merge("share/jupyter/lab/settings/overrides.json", {
+    "@jupyterlab/apputils-extension:notification": {"checkForUpdates": False,
+                                                     "fetchNews": "false"}})
+PY
+}
+configure_jupyter

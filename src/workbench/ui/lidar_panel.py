@@ -150,6 +150,8 @@ class LidarTuner:
         self.status = w.HTML()
         self.metrics = w.HTML()
         self.view = w.Output(layout=w.Layout(min_height="420px"))
+        self.metrics.add_class("wb-lidar-metrics")
+        self.view.add_class("wb-lidar-view")
         self.sweep_steps = w.Text(value="1, 2, 5, 10, 15, 20, 30, 45, 60, 90",
                                   description="step values")
         self.sweep_button = w.Button(description="sweep step", icon="line-chart")

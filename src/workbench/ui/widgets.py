@@ -158,8 +158,9 @@ def param_widgets(params: object, names: Iterable[str] | None = None) -> dict[st
     return out
 
 
-def _span(color: str, text: str) -> str:
-    return f"<span style='color:{color}'>{html.escape(text)}</span>"
+def _small(color: str, text: str) -> str:
+    return (f"<div style='color:{color};font-size:85%;line-height:1.3'>"
+            f"{html.escape(text)}</div>")
 
 
 class ParamPanel:
@@ -251,7 +252,8 @@ class ParamPanel:
         for name, spec in self._specs.items():
             wid = widget_for(spec, getattr(params, name))
             wid.observe(lambda change, n=name: self._on_widget(n, change["new"]), names="value")
-            note = w.HTML(layout=w.Layout(margin="0 0 4px 174px", display="none"))
+            note = w.HTML(layout=w.Layout(margin="-2px 0 6px 174px", width="250px",
+                                          display="none"))
             self.widgets[name] = wid
             self.notes[name] = note
             self._rows[name] = w.VBox([wid, note])
@@ -261,8 +263,10 @@ class ParamPanel:
         self._unused_head = w.HTML("<small><b>not used in this view</b> (kept as they are "
                                    "in the file; hover for the reason)</small>")
         self._body = w.VBox()
-        self.widget = w.VBox([*head, self.error, self.warning, self._body])
-        self.widget.add_class("wb-param-panel")
+        self.widget = w.VBox([*head, self.error, self.warning, self._body],
+                             layout=w.Layout(max_width="460px"))
+        self.widget.add_class("wb-param-panel")  # for a browser test and for styling
+        self.widget.add_class(f"wb-{type(params).node_name or type(params).__name__}")
         self._order: tuple | None = None
         self.set_unused(unused or {})
         self._show_warnings()
@@ -287,7 +291,7 @@ class ParamPanel:
                     self._set_note(name, "")
             else:
                 wid.tooltip = f"not used in this view: {reason}. ({spec.help})"
-                self._set_note(name, _span(_GREY, f"not used in this view: {reason}"))
+                self._set_note(name, _small(_GREY, f"not used in this view: {reason}"))
         order = (tuple(n for n in self._specs if n not in self.unused),
                  tuple(n for n in self._specs if n in self.unused))
         if order != self._order:
@@ -390,12 +394,12 @@ class ParamPanel:
         kept = self._widget_value(name)
         why = "; ".join(getattr(exc, "problems", None) or [str(exc)])
         self.problem = f"{name} = {shown!r} rejected, kept {kept!r}: {why}"
-        self.error.value = _span(_RED, f"⚠ {self.problem}")
+        self.error.value = _small(_RED, f"⚠ {self.problem}")
         self.error.layout.display = None
         for n in self.notes:  # one rejection shown at a time: the latest
             if n not in self.unused:
                 self._set_note(n, "")
-        self._set_note(name, _span(_RED, f"rejected {shown!r}: {why}"))
+        self._set_note(name, _small(_RED, f"rejected {shown!r}: {why}"))
         self._sync_widget(name)
 
     def _clear_error(self) -> None:
@@ -410,4 +414,4 @@ class ParamPanel:
 
     def _show_warnings(self) -> None:
         msgs = self.params.warnings()
-        self.warning.value = "<br>".join(_span(_AMBER, f"warning: {m}") for m in msgs)
+        self.warning.value = "".join(_small(_AMBER, f"warning: {m}") for m in msgs)

@@ -1,0 +1,342 @@
+"""The notebooks in a real browser: JupyterLab driven by headless Debian Chromium (Selenium).
+
+One JupyterLab server (free port, random token, a temporary copy of notebooks/ as its
+root, fresh settings and workspaces) for the module; for each notebook of
+``NOTEBOOKS_IN_BROWSER``: open it, run all cells, check that no dialog is open (a fresh
+install must not ask to rebuild JupyterLab), that the widgets render (no "Error
+displaying widget", the panels' controls are in the page), move a slider with the
+keyboard and check that the view changed (for notebook 01 also: a rejected value typed
+into a box reverts and the error shows), and write a screenshot to
+``out/browser/<notebook>.png``. Without chromium / chromedriver / selenium the tests
+skip saying so, except under ``CI=true``, where they fail.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import shutil
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+from conftest import IN_CI
+
+ROOT = Path(__file__).resolve().parents[1]
+NOTEBOOK_DIR = ROOT / "notebooks"
+SCREENSHOTS = ROOT / "out" / "browser"
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMEDRIVER = Path("/usr/bin/chromedriver")
+JUPYTER = Path(sys.executable).parent / "jupyter"
+
+#: The notebooks opened in the browser (a missing one is skipped, saying so).
+NOTEBOOKS_IN_BROWSER = ["01_lidar_clustering.ipynb", "04_lidar_camera_extrinsics.ipynb"]
+
+#: Per notebook, the description (start) of the slider to move; default: the first slider
+#: of a ParamPanel, else the first slider of the page.
+SLIDER_TO_MOVE = {"01_lidar_clustering.ipynb": "step"}
+
+RUN_TIMEOUT = 240  # seconds for "run all cells" of one notebook
+CHROME_FLAGS = [
+    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+    "--disable-dev-shm-usage", "--window-size=1500,1100",
+]
+
+
+def _missing(what: str) -> None:
+    if IN_CI:
+        pytest.fail(f"{what} (required when CI=true; .ci/run installs chromium)")
+    pytest.skip(what)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def webdriver_mod():
+    for path, pkg in ((CHROMIUM, "chromium"), (CHROMEDRIVER, "chromium-driver")):
+        if not path.exists():
+            _missing(f"{path} not found: apt-get install {pkg} (or tools/setup.sh --with-browser "
+                     "as root) to run the browser check")
+    try:
+        from selenium import webdriver
+    except ImportError:
+        _missing("selenium is not installed in .venv (requirements.lock)")
+    return webdriver
+
+
+@pytest.fixture(scope="module")
+def lab(tmp_path_factory, webdriver_mod):
+    """A JupyterLab server on a copy of notebooks/: yields (base url, token, root dir)."""
+    root = tmp_path_factory.mktemp("lab")
+    for nb in NOTEBOOK_DIR.glob("*.ipynb"):
+        shutil.copy(nb, root / nb.name)
+    state = tmp_path_factory.mktemp("lab-state")
+    env = {**os.environ,
+           # a fresh user: no settings, no workspace from an earlier session, no ~/.jupyter
+           "JUPYTER_CONFIG_DIR": str(state / "config"),
+           "JUPYTERLAB_SETTINGS_DIR": str(state / "settings"),
+           "JUPYTERLAB_WORKSPACES_DIR": str(state / "workspaces"),
+           "JUPYTER_RUNTIME_DIR": str(state / "runtime"), "JUPYTER_DATA_DIR": str(state / "data"),
+           "JUPYTER_PREFER_ENV_PATH": "1", "MPLBACKEND": "module://matplotlib_inline.backend_inline"}
+    # every cell in the DOM (no windowing), so that the test finds the widgets
+    tracker = state / "settings" / "@jupyterlab" / "notebook-extension" / "tracker.jupyterlab-settings"
+    tracker.parent.mkdir(parents=True)
+    tracker.write_text(json.dumps({"windowingMode": "none"}))
+    port, token = _free_port(), secrets.token_hex(16)
+    log_path = state / "jupyter.log"
+    log = log_path.open("w")
+    proc = subprocess.Popen(
+        [str(JUPYTER), "lab", "--no-browser", f"--port={port}", "--ServerApp.ip=127.0.0.1",
+         f"--IdentityProvider.token={token}", f"--ServerApp.root_dir={root}",
+         "--ServerApp.port_retries=0", "--LabApp.expose_app_in_browser=True",
+         *(["--allow-root"] if os.geteuid() == 0 else [])],
+        cwd=root, env=env, stdout=log, stderr=subprocess.STDOUT)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 90
+        while True:
+            try:
+                with urllib.request.urlopen(f"{base}/api/status?token={token}", timeout=2) as r:
+                    if r.status == 200:
+                        break
+            except OSError:
+                pass
+            if proc.poll() is not None or time.monotonic() > deadline:
+                pytest.fail(f"JupyterLab did not start:\n{log_path.read_text()[-3000:]}")
+            time.sleep(0.5)
+        # what the page will ask: the build check must be off (no "Build Recommended")
+        yield base, token, root, log_path
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        log.close()
+
+
+@pytest.fixture(scope="module")
+def browser(webdriver_mod, tmp_path_factory):
+    webdriver = webdriver_mod
+    from selenium.webdriver.chrome.service import Service
+
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = str(CHROMIUM)
+    for flag in CHROME_FLAGS:
+        opts.add_argument(flag)
+    opts.add_argument(f"--user-data-dir={tmp_path_factory.mktemp('chromium-profile')}")
+    service = Service(executable_path=str(CHROMEDRIVER))  # never Selenium Manager downloads
+    driver = webdriver.Chrome(service=service, options=opts)
+    driver.set_page_load_timeout(60)
+    try:
+        yield driver
+    finally:
+        driver.quit()
+
+
+def _wait(what: str, fn, timeout: float, interval: float = 0.5):
+    deadline = time.monotonic() + timeout
+    while True:
+        value = fn()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+        time.sleep(interval)
+
+
+# JavaScript run in the page (JupyterLab exposes its app as window.jupyterapp with
+# --LabApp.expose_app_in_browser)
+_JS_NOTEBOOK_STATE = """
+const app = window.jupyterapp;
+if (!app) { return null; }
+const nb = app.shell.currentWidget;
+if (!nb || !nb.content || !nb.sessionContext) { return null; }
+const kernel = nb.sessionContext.session && nb.sessionContext.session.kernel;
+const code = nb.content.widgets.filter(c => c.model.type === 'code');
+const errors = [];
+for (const c of code) {
+  for (const o of c.model.outputs.toJSON()) {
+    if (o.output_type === 'error') { errors.push(o.ename + ': ' + o.evalue); }
+  }
+}
+return {path: nb.context.path, kernel: kernel ? kernel.status : null,
+        ready: nb.context.isReady, n_code: code.length,
+        executed: code.filter(c => c.model.executionCount !== null).length,
+        running: code.filter(c => c.node.querySelector('.jp-InputPrompt') &&
+                                  c.node.querySelector('.jp-InputPrompt').textContent
+                                  .includes('*')).length,
+        errors: errors};
+"""
+
+_JS_VIEW = """
+// what the notebook's views show: images and text of Output widgets, HTML widgets outside
+// the parameter panels (the panels' own notes and warnings are not the view)
+const out = [];
+for (const el of document.querySelectorAll('.widget-output')) {
+  out.push(el.innerText);
+  for (const img of el.querySelectorAll('img')) { out.push('img:' + img.src.length + ':' + img.src.slice(-200)); }
+}
+for (const el of document.querySelectorAll('.widget-html')) {
+  if (!el.closest('.wb-param-panel')) { out.push(el.innerText); }
+}
+return out;
+"""
+
+_JS_SLIDERS = """
+// enabled, visible sliders in page order: [element, description, in a ParamPanel?]
+return Array.from(document.querySelectorAll('.widget-slider')).filter(
+  s => !s.classList.contains('mod-disabled') && s.querySelector('.noUi-handle') &&
+       s.offsetParent !== null).map(
+  s => [s, (s.querySelector('.widget-label') || {innerText: ''}).innerText.trim(),
+        !!s.closest('.wb-param-panel')]);
+"""
+
+
+def _dialogs(driver) -> list[str]:
+    from selenium.webdriver.common.by import By
+
+    return [d.text for d in driver.find_elements(By.CSS_SELECTOR, ".jp-Dialog") if d.text.strip()]
+
+
+def _open_and_run(driver, base, token, name):
+    from selenium.webdriver.common.by import By
+
+    driver.get(f"{base}/lab/tree/{name}?token={token}")
+
+    def opened():
+        # a fresh install opens with no dialog (dash's "Build Recommended" was on every start)
+        dialogs = _dialogs(driver)
+        assert not dialogs, f"dialog on opening {name}: {dialogs}"
+        s = driver.execute_script(_JS_NOTEBOOK_STATE)
+        return s and s["path"] == name and s["ready"] and s["kernel"] == "idle" and s
+
+    state = _wait(f"{name} to open with an idle kernel", opened, 90)
+    time.sleep(1.0)  # the build check answers within a second of the page load
+    assert not _dialogs(driver), f"dialog on opening {name}: {_dialogs(driver)}"
+    driver.execute_script("window.jupyterapp.commands.execute('notebook:run-all-cells');")
+    state = _wait(f"all {state['n_code']} code cells of {name} to run", lambda: (
+        (s := driver.execute_script(_JS_NOTEBOOK_STATE)) and s["kernel"] == "idle"
+        and s["executed"] == s["n_code"] and not s["running"] and s), RUN_TIMEOUT, 1.0)
+    assert not state["errors"], f"{name}: cells raised {state['errors']}"
+    # widgets render: the manager drew them, none failed
+    _wait(f"{name}: widgets in the page", lambda: driver.find_elements(
+        By.CSS_SELECTOR, ".jupyter-widgets .widget-slider"), 30)
+    assert "Error displaying widget" not in driver.page_source
+    return state
+
+
+def _move_slider(driver, name):
+    """Press ArrowRight on the chosen slider's handle; return its description."""
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
+
+    sliders = driver.execute_script(_JS_SLIDERS)
+    assert sliders, f"{name}: no enabled slider in the page"
+    wanted = SLIDER_TO_MOVE.get(name)
+    if wanted is not None:
+        index = next((i for i, (_, d, _) in enumerate(sliders) if d.startswith(wanted)), None)
+        assert index is not None, f"{name}: no slider {wanted!r} among {[s[1] for s in sliders]}"
+    else:
+        index = next((i for i, (_, _, in_panel) in enumerate(sliders) if in_panel), 0)
+    slider, label, _ = sliders[index]
+    driver.execute_script("arguments[0].scrollIntoView({block: 'center'});", slider)
+    handle = slider.find_element(By.CSS_SELECTOR, ".noUi-handle")
+    readout = slider.find_element(By.CSS_SELECTOR, ".widget-readout")
+    before = readout.text
+    handle.click()
+    handle.send_keys(Keys.ARROW_RIGHT)
+    try:
+        _wait(f"{name}: slider {label!r} to move", lambda: readout.text != before, 5, 0.2)
+    except AssertionError:  # at its maximum: the other way
+        handle.send_keys(Keys.ARROW_LEFT)
+        _wait(f"{name}: slider {label!r} to move", lambda: readout.text != before, 5, 0.2)
+    return label, before, readout.text
+
+
+def _screenshot(driver, name) -> Path:
+    SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+    path = SCREENSHOTS / (Path(name).stem + ".png")
+    driver.save_screenshot(str(path))
+    return path
+
+
+def test_jupyterlab_config_has_no_build_check():
+    """The environment's JupyterLab config (tools/setup.sh) turns the dash build dialog off."""
+    cfg = Path(sys.prefix) / "etc" / "jupyter" / "labconfig" / "page_config.json"
+    assert cfg.exists(), f"{cfg} missing: run tools/setup.sh"
+    assert json.loads(cfg.read_text()).get("buildCheck") is False
+
+
+@pytest.mark.parametrize("name", NOTEBOOKS_IN_BROWSER)
+def test_notebook_in_browser(name, lab, browser):
+
+    if not (NOTEBOOK_DIR / name).exists():
+        pytest.skip(f"notebooks/{name} does not exist yet")
+    base, token, _root, log_path = lab
+    t0 = time.monotonic()
+    try:
+        _check_notebook(browser, base, token, name)
+    except BaseException:
+        _screenshot(browser, Path(name).stem + "-failed.png")
+        raise
+    shot = _screenshot(browser, name)
+    assert shot.stat().st_size > 10_000
+    print(f"{name}: opened, ran and checked in {time.monotonic() - t0:.1f} s; "
+          f"screenshot {shot}")
+
+
+def _check_notebook(browser, base, token, name):
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
+
+    _open_and_run(browser, base, token, name)
+    panels = browser.find_elements(By.CSS_SELECTOR, ".wb-param-panel")
+    assert panels, f"{name}: no ParamPanel (workbench.ui) in the page"
+    assert browser.find_elements(By.CSS_SELECTOR, ".wb-param-panel .widget-slider"), name
+    # disabled keys are there, disabled (a panel with unused keys shows them greyed out)
+    view_before = _wait(f"{name}: a view", lambda: browser.execute_script(_JS_VIEW), 30)
+
+    label, old, new = _move_slider(browser, name)
+    view_after = _wait(f"{name}: the view to change after moving {label!r} {old} -> {new}",
+                       lambda: (v := browser.execute_script(_JS_VIEW)) != view_before and v,
+                       60)
+    if name == "01_lidar_clustering.ipynb":
+        # the BEV image was redrawn and the metrics say what changed
+        imgs = lambda v: [x for x in v if x.startswith("img:")]  # noqa: E731
+        _wait("the BEV figure to be redrawn", lambda: imgs(browser.execute_script(_JS_VIEW))
+              != imgs(view_before), 60)
+        metrics = browser.find_element(By.CSS_SELECTOR, ".wb-lidar-metrics").text
+        assert f"step {old} → {new}" in metrics, metrics
+        # a rejected value in the browser: the box reverts and the error is visible
+        box = next(el for el in browser.find_elements(By.CSS_SELECTOR, ".widget-inline-hbox")
+                   if el.text.startswith("min_cluster_size"))
+        field = box.find_element(By.CSS_SELECTOR, "input")
+        kept = field.get_attribute("value")
+        field.send_keys(Keys.CONTROL, "a")
+        field.send_keys("999999", Keys.ENTER)
+        _wait("the rejection to be shown", lambda: "rejected" in browser.find_element(
+            By.CSS_SELECTOR, ".wb-param-panel.wb-clustering_node").text, 30)
+        _wait("the box to revert", lambda: field.get_attribute("value") == kept, 30)
+        assert "max_cluster_size" in browser.find_element(
+            By.CSS_SELECTOR, ".wb-param-panel.wb-clustering_node").text
+        assert browser.find_elements(By.CSS_SELECTOR, ".wb-param-panel .mod-disabled, "
+                                     ".wb-param-panel input:disabled")
+        slider = next(s for s in browser.find_elements(By.CSS_SELECTOR, ".widget-slider")
+                      if s.text.startswith("step"))
+        browser.execute_script("arguments[0].scrollIntoView({block: 'center'});", slider)
+    assert view_after
+    assert not _dialogs(browser), f"dialog in {name}: {_dialogs(browser)}"
+    assert "Error displaying widget" not in browser.page_source
+    print(f"{name}: moved {label!r} {old} -> {new}")
