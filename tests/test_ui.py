@@ -313,3 +313,19 @@ def test_projection_node_panel_has_its_list_keys():
     assert [float(v) for v in panel.params.D] == new_d and panel.problem is None
     k.value = ", ".join(map(str, list(p.K)[:8]))  # 8 numbers: the schema says 9
     assert list(panel.params.K) == list(p.K) and "K" in panel.problem
+
+
+def test_list_text_is_parsed_by_item_type():
+    from workbench.params import ParamSpec
+    from workbench.ui.widgets import format_list, parse_list
+
+    def spec(item):
+        return ParamSpec("xs", list, (), None, None, "", "a list", item_type=item)
+
+    assert parse_list(spec(float), "[1, 2.5e-3  -4]") == [1.0, 0.0025, -4.0]
+    assert parse_list(spec(int), "1, 2, 3", like=(0,)) == (1, 2, 3)
+    assert parse_list(spec(bool), "true, False, 1") == [True, False, True]
+    assert parse_list(spec(str), "'map', odom , base_link") == ["map", "odom", "base_link"]
+    assert format_list((True, 0.1, 2)) == "true, 0.1, 2"
+    with pytest.raises(ParamsError, match=r"xs: expected integers .* got '2.5'"):
+        parse_list(spec(int), "1, 2.5")

@@ -42,40 +42,64 @@ def is_list_spec(spec: ParamSpec) -> bool:
 
 
 def _element_type(spec: ParamSpec) -> type:
+    item = getattr(spec, "item_type", None)
+    if item is not None:
+        return item
     args = [a for a in typing.get_args(spec.type) if a is not Ellipsis]
-    return int if args and args[0] is int else float
+    return args[0] if args and isinstance(args[0], type) else float
 
 
 def format_list(values: Iterable[object]) -> str:
     """The text a list key is shown as: ``"1.0, 0.0, 320.5"`` (shortest round-trip floats)."""
-    return ", ".join(repr(v) if isinstance(v, float) else str(v) for v in values)
+    return ", ".join(repr(v) if isinstance(v, float) else str(v).lower() if isinstance(v, bool)
+                     else str(v) for v in values)
+
+
+_BOOLS = {"true": True, "false": False, "1": True, "0": False}
 
 
 def parse_list(spec: ParamSpec, text: str, like: object = None) -> list | tuple:
-    """Parse the text of a list key (numbers separated by commas and/or spaces).
+    """Parse the text of a list key: items separated by commas (and spaces for numbers).
 
     Parameters
     ----------
     spec : ParamSpec
-        A list-typed parameter (see :func:`is_list_spec`).
+        A list-typed parameter (see :func:`is_list_spec`); its ``item_type`` (float by
+        default; int, bool or str) types the items.
     text : str
         E.g. ``"525.0, 0, 319.5, 0, 525.0, 239.5, 0, 0, 1"``; brackets are allowed.
     like : list or tuple, optional
         The value in force: the result has its container type (list by default).
 
+    Returns
+    -------
+    list or tuple
+        The items, not yet validated (the schema checks length and ranges).
+
     Raises
     ------
     ParamsError
-        Naming the key when an item is not a number.
+        Naming the key when an item is not of the item type.
     """
-    items = text.strip().strip("[]()").replace(",", " ").split()
     elem = _element_type(spec)
-    out = []
+    body = text.strip().strip("[]()")
+    if elem is str:
+        items = [t.strip().strip("'\"") for t in body.split(",") if t.strip()]
+    else:
+        items = body.replace(",", " ").split()
+    out: list = []
     for item in items:
         try:
-            out.append(elem(item) if elem is float else int(item, 10))
-        except ValueError:
-            kind = "integers" if elem is int else "numbers"
+            if elem is bool:
+                out.append(_BOOLS[item.lower()])
+            elif elem is int:
+                out.append(int(item, 10))
+            elif elem is str:
+                out.append(item)
+            else:
+                out.append(float(item))
+        except (KeyError, ValueError):
+            kind = {int: "integers", bool: "true/false"}.get(elem, "numbers")
             raise ParamsError(
                 f"{spec.name}: expected {kind} separated by commas, got {item!r} in {text!r}"
             ) from None
@@ -98,9 +122,10 @@ def widget_for(spec: ParamSpec, value: object) -> w.Widget:
     if getattr(spec, "choices", None):
         return w.Dropdown(options=list(spec.choices), value=value, **common)
     if is_list_spec(spec):
-        n = len(value) if isinstance(value, list | tuple) else 0
+        n = getattr(spec, "length", None) or (len(value) if isinstance(value, list | tuple)
+                                               else 0)
         return w.Text(value=format_list(value), continuous_update=False,
-                      placeholder=f"{n} numbers, comma-separated", **common)
+                      placeholder=f"{n} values, comma-separated", **common)
     step = getattr(spec, "step", None)
     if spec.type is int:
         if _finite(spec.min) and _finite(spec.max) and spec.max - spec.min <= 100000:
