@@ -107,7 +107,7 @@ class ExtrinsicsResult:
         """Axes (names of :data:`AXES`) whose sigma exceeds the thresholds."""
         sig = np.concatenate([self.sigma_rot_deg / self.poor_rot_deg,
                               self.sigma_trans_m / self.poor_trans_m])
-        return [name for name, s in zip(AXES, sig) if not s <= 1.0]
+        return [name for name, s in zip(AXES, sig, strict=False) if not s <= 1.0]
 
     def in_frame(self, T_new_cam: np.ndarray) -> ExtrinsicsResult:
         """The same calibration expressed for another camera frame fixed to this one.

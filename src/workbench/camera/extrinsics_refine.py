@@ -191,8 +191,8 @@ def lidar_edge_points(cloud: Cloud | np.ndarray, *, depth_jump: float = 0.5,
     out = [p[np.unique(a[clean])]]
     kinds = [np.zeros(len(out[0]), np.int64)]
     if inten is not None:
-        I = np.asarray(inten, dtype=np.float64).reshape(-1)[idx]
-        dI = np.abs(I[1:] - I[:-1])
+        I_ = np.asarray(inten, dtype=np.float64).reshape(-1)[idx]
+        dI = np.abs(I_[1:] - I_[:-1])
         flat = near & (np.abs(ra - rb) < 0.02 * rmin)
         thr = intensity_jump
         if thr is None:
@@ -204,7 +204,7 @@ def lidar_edge_points(cloud: Cloud | np.ndarray, *, depth_jump: float = 0.5,
         ic = np.clip(i, 1, m - 3)
         # a clean step: each side is flat in intensity compared with the step
         step_i = dI[ic]
-        ok &= (np.abs(I[ic] - I[ic - 1]) < step_i / 2) & (np.abs(I[ic + 1] - I[ic + 2]) < step_i / 2)
+        ok &= (np.abs(I_[ic] - I_[ic - 1]) < step_i / 2) & (np.abs(I_[ic + 1] - I_[ic + 2]) < step_i / 2)
         ie = i[ok]
         mid = 0.5 * (p[ie] + p[ie + 1])
         out.append(mid)
@@ -246,8 +246,8 @@ def image_edge_distance(image: np.ndarray, *, blur: float = 1.0, low: float | No
         gy = cv2.Sobel(img, cv2.CV_32F, 0, 1)
         mag = np.hypot(gx, gy)
         med = float(np.median(mag[mag > 0])) if (mag > 0).any() else 1.0
-        low = 1.0 * med if low is None else low
-        high = 3.0 * med if high is None else high
+        low = min(1.0 * med, 40.0) if low is None else low
+        high = min(3.0 * med, 100.0) if high is None else high
     edges = cv2.Canny(img, low, high, L2gradient=True)
     if min_length > 0:
         # drop short edge fragments (foliage, texture): they pull points without meaning
@@ -296,7 +296,7 @@ class _Problem:
     def project(self, x):
         T = perturb_transform(self.T0, x)
         out = []
-        for e, s in zip(self.edges, self.sel):
+        for e, s in zip(self.edges, self.sel, strict=False):
             pc = e[s] @ T[:3, :3].T + T[:3, 3]
             pc[:, 2] = np.maximum(pc[:, 2], 1e-3)
             out.append(self.camera.project(pc)[0])
@@ -314,7 +314,7 @@ class _Problem:
                 uv[:, 1] < h - m)
 
     def residuals(self, x, cap, weights=None, prior=True):
-        res = [np.minimum(_sample(f, uv), cap) for f, uv in zip(self.fields, self.project(x))]
+        res = [np.minimum(_sample(f, uv), cap) for f, uv in zip(self.fields, self.project(x), strict=False)]
         r = np.concatenate(res) if res else np.zeros(0)
         r = r if weights is None else r * weights
         if prior and self.trans_prior_m is not None:
@@ -334,7 +334,7 @@ def _solve(prob: _Problem, x0: np.ndarray, caps: Sequence[float], weights=None,
            max_nfev: int = 60) -> tuple[np.ndarray, float]:
     z = np.asarray(x0, dtype=np.float64) / _SCALE
     for cap in caps:
-        sol = least_squares(lambda zz: prob.residuals(zz * _SCALE, cap, weights), z,
+        sol = least_squares(lambda zz, c=cap: prob.residuals(zz * _SCALE, c, weights), z,
                             method="trf", diff_step=0.05, max_nfev=max_nfev)
         z = sol.x
     x = z * _SCALE
@@ -401,7 +401,7 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
     t_start = time.perf_counter()
     edges, fields = [], []
     n_depth = n_int = 0
-    for name, (image, cloud) in zip(names, frames):
+    for name, (image, cloud) in zip(names, frames, strict=False):
         img = np.asarray(image)
         if img.shape[:2] != (camera.height, camera.width):
             raise ShapeError(f"frame {name}: image is {img.shape[1]}x{img.shape[0]}, the camera "

@@ -200,7 +200,7 @@ def calibrate_extrinsics_target(views: Sequence[tuple[np.ndarray, Cloud | np.nda
     x0, y0, x1, y1 = x0 - m, y0 - m, x1 + m, y1 + m
     size = (x1 - x0, y1 - y0)
     poses, skipped, pnp_px = [], {}, {}
-    for k, (name, (image, cloud)) in enumerate(zip(names, views)):
+    for k, (name, (image, cloud)) in enumerate(zip(names, views, strict=False)):
         T_cb = None if T_cam_boards is None else T_cam_boards[k]
         if T_cb is None:
             got = board_pose_from_image(image, board, camera)

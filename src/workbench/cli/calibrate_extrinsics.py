@@ -1,0 +1,178 @@
+"""``workbench calibrate extrinsics``: LiDAR-camera extrinsics by target, points or refine.
+
+    workbench calibrate extrinsics --method target RECORDING --board chessboard:7x5 --square 0.1
+    workbench calibrate extrinsics --method points --pairs pairs.csv --camera cam.yaml
+    workbench calibrate extrinsics --method refine --kitti TRAINING --frames 000001,000002
+
+On KITTI the camera is image_2's (P2 with R0_rect) and ``T_cam_lidar`` is reported, and
+``--init`` read, in the frame of ``Tr_velo_to_cam`` (the unrectified reference camera 0); the
+fixed ``R0_rect`` and P2 baseline are applied to project into image_2. Exit 1 when the data
+cannot give a calibration, 2 on bad arguments or files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import WorkbenchError
+
+__all__ = ["register", "run"]
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "extrinsics", help="LiDAR-camera extrinsics (target, points or targetless refine)",
+        description=__doc__.split("\n\n")[0])
+    p.add_argument("recording", nargs="?", help="recording folder (pcl/ + image/)")
+    p.add_argument("--method", required=True, choices=["target", "points", "refine"])
+    p.add_argument("--kitti", metavar="TRAINING_DIR", help="KITTI object training folder")
+    p.add_argument("--frames", help="comma-separated frames (KITTI ids, or recording pair "
+                                    "indices; default all pairs)")
+    p.add_argument("--camera", metavar="FILE.yaml",
+                   help="camera_info YAML (default: the recording's camera_info.yaml)")
+    p.add_argument("--init", metavar='"12 numbers"',
+                   help="starting T_cam_lidar, row-major 3x4 (KITTI: default Tr_velo_to_cam)")
+    p.add_argument("--board", help="board spec, e.g. chessboard:7x5 or charuco:5x7:DICT_6X6_250")
+    p.add_argument("--square", type=float, help="board square size, metres")
+    p.add_argument("--marker", type=float, help="ChArUco marker size, metres")
+    p.add_argument("--margin", type=float, help="white border around the pattern, metres "
+                                                "(default one square)")
+    p.add_argument("--pairs", metavar="FILE", help="points method: CSV (u,v,x,y,z) or JSON pairs")
+    p.add_argument("--bootstrap", type=int, default=20, help="refine: bootstrap repetitions")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="calibration",
+                   help="folder of the exported files (default calibration/)")
+    p.add_argument("--no-export", action="store_true", help="write no files")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=run)
+
+
+def _parse_init(text: str) -> np.ndarray:
+    try:
+        vals = [float(v) for v in text.replace(",", " ").split()]
+    except ValueError as exc:
+        raise WorkbenchError(f"--init: expected 12 numbers, got {text!r}") from exc
+    if len(vals) != 12:
+        raise WorkbenchError(f"--init: expected 12 numbers (row-major 3x4), got {len(vals)}")
+    from ..geometry import check_transform
+
+    return check_transform(np.vstack([np.reshape(vals, (3, 4)), [0, 0, 0, 1]]), "--init")
+
+
+def _load(args):
+    """(camera, frames [(image, cloud)], names, T_init, T_report_cam) from the arguments."""
+    from ..geometry import invert_transform
+
+    if args.kitti:
+        from ..io.kitti import read_kitti_frame
+
+        ids = [f.strip() for f in (args.frames or "").split(",") if f.strip()]
+        if not ids:
+            raise WorkbenchError("--kitti needs --frames, e.g. --frames 000001,000002")
+        kf = [read_kitti_frame(args.kitti, i) for i in ids]
+        Tr = np.vstack([kf[0].calib.Tr_velo_to_cam, [0, 0, 0, 1]])
+        for f, i in zip(kf[1:], ids[1:], strict=False):
+            if not np.allclose(f.calib.Tr_velo_to_cam, kf[0].calib.Tr_velo_to_cam) or \
+                    not np.allclose(f.T_cam_lidar, kf[0].T_cam_lidar):
+                raise WorkbenchError(f"--frames: frame {i} has another calibration than "
+                                     f"{ids[0]}; calibrate frames of one calibration together")
+        T_cam2_ref = kf[0].T_cam_lidar @ invert_transform(Tr)
+        T_init_ref = _parse_init(args.init) if args.init else Tr
+        camera = kf[0].camera
+        if args.camera:
+            from ..io.calibration import read_camera_info
+
+            camera = read_camera_info(args.camera)
+        return (camera, [(f.image, f.cloud) for f in kf], ids, T_cam2_ref @ T_init_ref,
+                invert_transform(T_cam2_ref), "Tr_velo_to_cam (KITTI camera 0, unrectified)")
+    from ..io.calibration import read_camera_info
+
+    rec = None
+    if args.recording:
+        from ..io.recording import Recording
+
+        rec = Recording.open(args.recording)
+    cam_path = args.camera or (rec.camera_path if rec is not None else None)
+    if cam_path is None:
+        raise WorkbenchError("--camera FILE.yaml is needed (the recording has no "
+                             "camera_info.yaml)" if rec is not None else
+                             "--camera FILE.yaml is needed")
+    camera = read_camera_info(cam_path)
+    frames, names = [], []
+    if rec is not None:
+        pairing = rec.pair_frames()
+        pairs = pairing.pairs
+        if args.frames:
+            try:
+                pick = [int(v) for v in args.frames.split(",") if v.strip()]
+            except ValueError as exc:
+                raise WorkbenchError(f"--frames: expected pair indices, got {args.frames!r}"
+                                     ) from exc
+            bad = [k for k in pick if not 0 <= k < len(pairs)]
+            if bad:
+                raise WorkbenchError(f"--frames: {bad} out of range 0..{len(pairs) - 1}")
+            pairs = [pairs[k] for k in pick]
+        for ci, ii, _dt in pairs:
+            frames.append((rec.image(ii), rec.cloud(ci)))
+            names.append(rec.image_path(ii).name)
+    T_init = _parse_init(args.init) if args.init else None
+    return camera, frames, names, T_init, np.eye(4), "camera optical frame of --camera"
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..camera.extrinsics import ExtrinsicsError, calibrate_extrinsics_points
+
+    camera, frames, names, T_init, T_report_cam, frame_desc = _load(args)
+    try:
+        if args.method == "points":
+            if not args.pairs:
+                raise WorkbenchError("--method points needs --pairs FILE (CSV u,v,x,y,z or JSON)")
+            from ..io.extrinsics import read_correspondences
+
+            uv, xyz = read_correspondences(args.pairs)
+            T0 = None if T_init is None else T_init
+            res = calibrate_extrinsics_points(uv, xyz, camera, T_init=T0,
+                                              frame=Path(args.pairs).name)
+        elif args.method == "target":
+            if not args.board or not args.square:
+                raise WorkbenchError("--method target needs --board SPEC and --square M")
+            from ..camera.boards import Board
+            from ..camera.extrinsics_target import calibrate_extrinsics_target
+
+            board = Board.parse(args.board, square=args.square, marker=args.marker)
+            res = calibrate_extrinsics_target(frames, board, camera, margin=args.margin,
+                                              frame_names=names)
+        else:
+            if T_init is None:
+                raise WorkbenchError("--method refine needs a starting guess: --init "
+                                     "\"12 numbers\" (row-major 3x4 T_cam_lidar)")
+            from ..camera.extrinsics_refine import refine_extrinsics
+
+            res = refine_extrinsics(frames, camera, T_init, frame_names=names,
+                                    n_bootstrap=args.bootstrap, seed=args.seed)
+    except ExtrinsicsError as exc:
+        print(f"workbench calibrate extrinsics: cannot calibrate: {exc}", file=sys.stderr)
+        return 1
+    res = res.in_frame(T_report_cam)
+    out = res.to_dict()
+    out["T_cam_lidar_frame"] = frame_desc
+    if "ms_per_frame" in res.details:
+        out["ms_per_frame"] = res.details["ms_per_frame"]
+    if not args.no_export:
+        from ..io.extrinsics import export_extrinsics
+
+        out["files"] = {k: str(v) for k, v in export_extrinsics(res, args.out).items()}
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        print(res.summary())
+        print("T_cam_lidar (" + frame_desc + "):")
+        print(np.array2string(res.T_cam_lidar, precision=6, suppress_small=True))
+        for k, v in out.get("files", {}).items():
+            print(f"wrote {k}: {v}")
+    return 0

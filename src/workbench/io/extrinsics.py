@@ -1,0 +1,234 @@
+"""LiDAR-camera extrinsics files: the deployed static transform, a URDF joint, a YAML record,
+and picked 2D-3D correspondences.
+
+The deployed projection_node takes the static transform cloud -> image in ROS body frames
+(x forward, y left, z up); the camera's optical frame is (X, Y, Z) = (-y, -z, x) of its body
+frame. ``static_transform_publisher x y z yaw pitch roll parent child`` (ROS 2 Foxy argument
+order) publishes the pose of ``child`` in ``parent``: here parent = the LiDAR frame and child =
+the camera body frame, so ``(x, y, z)`` is the camera's position in the LiDAR frame and
+``R = Rz(yaw) Ry(pitch) Rx(roll)`` its orientation:
+
+.. math::
+
+    T_{lidar,body} = [R \\mid (x, y, z)], \\qquad
+    T_{cam,lidar} = T_{opt,body}\\, T_{lidar,body}^{-1}
+
+Correspondence files (:func:`read_correspondences`): CSV with a header naming the columns
+``u,v,x,y,z`` (pixels, LiDAR-frame metres; other columns ignored, ``#`` comments allowed), or JSON
+``{"pairs": [{"uv": [u, v], "xyz": [x, y, z]}, ...]}`` (or a bare list of such objects, or of
+``[u, v, x, y, z]`` rows).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ..errors import WorkbenchError
+from ..geometry import check_transform, invert_transform, make_transform, rpy_to_matrix
+from .atomic import atomic_write_text
+
+__all__ = [
+    "R_OPT_BODY",
+    "ExtrinsicsFileError",
+    "static_transform_args",
+    "static_transform_line",
+    "T_cam_lidar_from_static_transform",
+    "urdf_joint",
+    "T_cam_lidar_from_urdf_joint",
+    "write_extrinsics_yaml",
+    "read_extrinsics_yaml",
+    "read_correspondences",
+    "export_extrinsics",
+]
+
+#: Optical frame <- ROS body frame of a camera: (X, Y, Z) = (-y, -z, x).
+R_OPT_BODY = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+
+
+class ExtrinsicsFileError(WorkbenchError):
+    """An extrinsics or correspondence file that cannot be read."""
+
+    def __init__(self, path: object, problem: str) -> None:
+        self.path = str(path)
+        super().__init__(f"{self.path}: {problem}")
+
+
+def _ypr(R: np.ndarray) -> tuple[float, float, float]:
+    """yaw, pitch, roll of R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    pitch = float(np.arcsin(np.clip(-R[2, 0], -1.0, 1.0)))
+    if abs(R[2, 0]) < 1 - 1e-12:
+        yaw = float(np.arctan2(R[1, 0], R[0, 0]))
+        roll = float(np.arctan2(R[2, 1], R[2, 2]))
+    else:  # gimbal lock: put everything in yaw
+        yaw = float(np.arctan2(-R[0, 1], R[1, 1]))
+        roll = 0.0
+    return yaw, pitch, roll
+
+
+def static_transform_args(T_cam_lidar: np.ndarray) -> tuple[float, ...]:
+    """``(x, y, z, yaw, pitch, roll)`` of the camera body frame in the LiDAR frame (radians)."""
+    T = check_transform(T_cam_lidar, "T_cam_lidar")
+    T_body_lidar = make_transform(R_OPT_BODY.T) @ T
+    T_lidar_body = invert_transform(T_body_lidar)
+    x, y, z = T_lidar_body[:3, 3]
+    return (float(x), float(y), float(z), *_ypr(T_lidar_body[:3, :3]))
+
+
+def static_transform_line(T_cam_lidar: np.ndarray, parent: str = "lidar",
+                          child: str = "camera_link") -> str:
+    """``x y z yaw pitch roll parent child`` for ``ros2 run tf2_ros static_transform_publisher``.
+
+    Examples
+    --------
+    >>> T = make_transform(R_OPT_BODY, [0.0, 0.0, 0.0])
+    >>> static_transform_line(T)
+    '0 0 0 0 0 0 lidar camera_link'
+    """
+    vals = static_transform_args(T_cam_lidar)
+    return " ".join(f"{v:.12g}" if abs(v) > 1e-15 else "0" for v in vals) + f" {parent} {child}"
+
+
+def T_cam_lidar_from_static_transform(line: str | list[str]) -> np.ndarray:
+    """Parse ``x y z yaw pitch roll [parent child]`` back into ``T_cam_lidar``."""
+    parts = line.split() if isinstance(line, str) else list(line)
+    try:
+        x, y, z, yaw, pitch, roll = (float(v) for v in parts[:6])
+    except (ValueError, TypeError) as exc:
+        raise WorkbenchError(
+            f"static transform: expected 'x y z yaw pitch roll parent child', got {line!r}"
+        ) from exc
+    T_lidar_body = make_transform(rpy_to_matrix(roll, pitch, yaw), [x, y, z])
+    return make_transform(R_OPT_BODY) @ invert_transform(T_lidar_body)
+
+
+def urdf_joint(T_cam_lidar: np.ndarray, parent: str = "lidar", child: str = "camera_link",
+               name: str | None = None) -> str:
+    """A fixed URDF ``<joint>`` placing the camera body frame in the LiDAR frame.
+
+    The optical frame is ``child`` rotated by (X, Y, Z) = (-y, -z, x) (the usual
+    ``camera_optical_joint`` with rpy = (-pi/2, 0, -pi/2)).
+    """
+    x, y, z, yaw, pitch, roll = static_transform_args(T_cam_lidar)
+    name = name or f"{parent}_to_{child}"
+    return (f'<joint name="{name}" type="fixed">\n'
+            f'  <parent link="{parent}"/>\n'
+            f'  <child link="{child}"/>\n'
+            f'  <origin xyz="{x:.12g} {y:.12g} {z:.12g}" rpy="{roll:.12g} {pitch:.12g} '
+            f'{yaw:.12g}"/>\n'
+            f'</joint>\n')
+
+
+def T_cam_lidar_from_urdf_joint(text: str) -> np.ndarray:
+    """Read the ``<origin xyz rpy>`` of a joint written by :func:`urdf_joint`."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        origin = ET.fromstring(text.strip()).find("origin")
+        xyz = [float(v) for v in origin.get("xyz").split()]
+        rpy = [float(v) for v in origin.get("rpy").split()]
+    except (ET.ParseError, AttributeError, ValueError) as exc:
+        raise WorkbenchError(f"URDF joint: no <origin xyz=... rpy=...> in {text[:60]!r}") from exc
+    T_lidar_body = make_transform(rpy_to_matrix(*rpy), xyz)
+    return make_transform(R_OPT_BODY) @ invert_transform(T_lidar_body)
+
+
+def write_extrinsics_yaml(path: str | os.PathLike, result, parent: str = "lidar",
+                          child: str = "camera_link") -> Path:
+    """Write a calibration (an ExtrinsicsResult) as YAML, atomically."""
+    d = result.to_dict()
+    d["static_transform"] = static_transform_line(result.T_cam_lidar, parent, child)
+    d["parent_frame"] = parent
+    d["child_frame"] = child
+    doc = {"format": "workbench.extrinsics/1", **d}
+    return atomic_write_text(path, yaml.safe_dump(doc, sort_keys=False))
+
+
+def read_extrinsics_yaml(path: str | os.PathLike) -> dict:
+    """Read a file of :func:`write_extrinsics_yaml`; ``T_cam_lidar`` as a (4, 4) array."""
+    p = Path(path)
+    try:
+        doc = yaml.safe_load(p.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ExtrinsicsFileError(p, f"cannot read: {exc}") from exc
+    if not isinstance(doc, dict) or "T_cam_lidar" not in doc:
+        raise ExtrinsicsFileError(p, "expected a mapping with key T_cam_lidar")
+    try:
+        doc["T_cam_lidar"] = check_transform(doc["T_cam_lidar"], f"{p}: T_cam_lidar")
+    except (ValueError, TypeError) as exc:
+        raise ExtrinsicsFileError(p, f"T_cam_lidar: expected a 4x4 list, {exc}") from exc
+    return doc
+
+
+def export_extrinsics(result, folder: str | os.PathLike = "calibration", *,
+                      name: str = "lidar_camera", parent: str = "lidar",
+                      child: str = "camera_link") -> dict[str, Path]:
+    """Write ``NAME.yaml``, ``NAME_static_transform.txt`` and ``NAME_joint.urdf`` into a folder."""
+    out = Path(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"yaml": write_extrinsics_yaml(out / f"{name}.yaml", result, parent, child),
+             "static_transform": atomic_write_text(
+                 out / f"{name}_static_transform.txt",
+                 static_transform_line(result.T_cam_lidar, parent, child) + "\n"),
+             "urdf": atomic_write_text(out / f"{name}_joint.urdf",
+                                       urdf_joint(result.T_cam_lidar, parent, child))}
+    return paths
+
+
+def read_correspondences(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """Picked pixel <-> LiDAR point pairs from a CSV or JSON file (module doc for the layout).
+
+    Returns
+    -------
+    uv : (N, 2) ndarray
+    xyz : (N, 3) ndarray
+    """
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ExtrinsicsFileError(p, f"cannot read: {exc.strerror or exc}") from exc
+    rows: list[list[float]] = []
+    if p.suffix.lower() == ".json" or text.lstrip().startswith(("{", "[")):
+        try:
+            doc = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ExtrinsicsFileError(p, f"invalid JSON: {exc}") from exc
+        items = doc.get("pairs") if isinstance(doc, dict) else doc
+        if not isinstance(items, list):
+            raise ExtrinsicsFileError(p, 'expected {"pairs": [...]} or a list of pairs')
+        for k, it in enumerate(items):
+            try:
+                row = ([*it["uv"], *it["xyz"]] if isinstance(it, dict) else list(it))
+                row = [float(v) for v in row]
+            except (KeyError, TypeError, ValueError) as exc:
+                raise ExtrinsicsFileError(
+                    p, f"pair {k}: expected {{'uv': [u, v], 'xyz': [x, y, z]}} or "
+                       f"[u, v, x, y, z], got {it!r}") from exc
+            if len(row) != 5:
+                raise ExtrinsicsFileError(p, f"pair {k}: expected 5 numbers, got {len(row)}")
+            rows.append(row)
+    else:
+        lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+        reader = csv.DictReader(io.StringIO("\n".join(lines)))
+        need = ["u", "v", "x", "y", "z"]
+        fields = [f.strip() for f in (reader.fieldnames or [])]
+        if not set(need) <= set(fields):
+            raise ExtrinsicsFileError(
+                p, f"CSV header must name the columns u,v,x,y,z; got {','.join(fields)}")
+        for k, rec in enumerate(reader, start=2):
+            rec = {kk.strip(): vv for kk, vv in rec.items() if kk is not None}
+            try:
+                rows.append([float(rec[c]) for c in need])
+            except (TypeError, ValueError) as exc:
+                raise ExtrinsicsFileError(p, f"line {k}: expected numbers in u,v,x,y,z") from exc
+    arr = np.array(rows, dtype=np.float64).reshape(-1, 5)
+    if not np.isfinite(arr).all():
+        raise ExtrinsicsFileError(p, "non-finite numbers in the correspondences")
+    return arr[:, :2], arr[:, 2:]
