@@ -180,3 +180,14 @@ def test_exit_2_on_bad_files(capsys, tmp_path, chess_glob):
                        "--square", "0.025", "--quiet", "--params", str(tmp_path / "nope.yaml"),
                        "--params-out", str(tmp_path / "o.yaml"))
     assert code == 2 and "nope.yaml" in err and not (tmp_path / "o.yaml").exists()
+
+
+def test_bench_calibrate_runs(capsys, shared_file):
+    shared_file("opencv_calib/chessboard/left01.jpg")
+    code, out, err = run(capsys, "bench", "calibrate", "--repeat", "1", "--json", "--quiet")
+    assert code == 0, err
+    doc = json.loads(out)
+    assert set(doc["stages"]) == {"total", "detect", "solve"} and doc["images"] == 13
+    assert all(s["ours_ms"] > 0 and s["opencv_ms"] > 0 for s in doc["stages"].values())
+    # same corners, same solver: the same RMS as OpenCV with cornerSubPix (window 11)
+    assert abs(doc["rms"]["ours"] - doc["rms"]["opencv_subpix"]) < 1e-4

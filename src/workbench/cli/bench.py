@@ -1,10 +1,13 @@
 """``workbench bench lidar``: time the LiDAR stages against PCL's own tools.
 
     workbench bench lidar [--repeat 7] [--json] [--out FILE]
+    workbench bench calibrate [--repeat 7] [--json] [--out FILE]
 
 Prints, per simulated frame (hdl64, mid70) and stage, our median compute
 time, PCL's median reported compute time and their ratio (see
-:mod:`workbench.bench` for exactly what runs on which cloud).
+:mod:`workbench.bench` for exactly what runs on which cloud). ``calibrate`` times the
+intrinsic calibration of OpenCV's 13 chessboard images, detection included, beside bare
+``cv2.findChessboardCorners`` + ``cv2.calibrateCamera`` in the same run.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Benchmark the workbench's stages; medians of repeated runs and the "
         "ratio to the reference measured in the same run.",
     )
-    p.add_argument("target", choices=["lidar"], help="what to benchmark")
+    p.add_argument("target", choices=["lidar", "calibrate"], help="what to benchmark")
     p.add_argument("--repeat", type=int, default=7, help="runs per stage (default 7)")
     p.add_argument("--seed", type=int, default=0, help="simulation seed (default 0)")
     p.add_argument("--no-pcl", action="store_true", help="do not run pcl-tools")
@@ -35,13 +38,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Handler of ``workbench bench``; returns the exit code."""
-    from ..bench import format_table, run_lidar_bench
+    from ..bench import format_calibrate_table, format_table, run_calibrate_bench, run_lidar_bench
     from ..io.atomic import atomic_write_json
 
-    result = run_lidar_bench(
-        args.repeat, seed=args.seed, progress=not args.quiet, use_pcl=not args.no_pcl
-    )
+    if args.target == "calibrate":
+        result = run_calibrate_bench(args.repeat, progress=not args.quiet)
+        table = format_calibrate_table
+    else:
+        result = run_lidar_bench(
+            args.repeat, seed=args.seed, progress=not args.quiet, use_pcl=not args.no_pcl
+        )
+        table = format_table
     if args.out:
         atomic_write_json(args.out, result)
-    print(json.dumps(result, indent=2) if args.json else format_table(result))
+    print(json.dumps(result, indent=2) if args.json else table(result))
     return 0
