@@ -2,6 +2,9 @@
 boards, intrinsic and LiDAR-camera extrinsic calibration."""
 
 from .boards import Board, BoardDetection, BoardError
+from .extrinsics import ExtrinsicsError, ExtrinsicsResult, calibrate_extrinsics_points
+from .extrinsics_refine import refine_extrinsics
+from .extrinsics_target import calibrate_extrinsics_target
 from .intrinsics import (
     CalibrationError,
     CalibrationInputError,
@@ -24,6 +27,11 @@ __all__ = [
     "BoardDetection",
     "BoardError",
     "CalibrationError",
+    "ExtrinsicsError",
+    "ExtrinsicsResult",
+    "calibrate_extrinsics_points",
+    "calibrate_extrinsics_target",
+    "refine_extrinsics",
     "CalibrationInputError",
     "Coverage",
     "IntrinsicsCalibrator",
