@@ -225,6 +225,9 @@ def _open_and_run(driver, base, token, name):
     state = _wait(f"{name} to open with an idle kernel", opened, 90)
     time.sleep(1.0)  # the build check answers within a second of the page load
     assert not _dialogs(driver), f"dialog on opening {name}: {_dialogs(driver)}"
+    # nor a toast asking to fetch news from the internet (closed networks, tools/setup.sh)
+    toasts = [t.text for t in driver.find_elements(By.CSS_SELECTOR, ".Toastify__toast")]
+    assert not toasts, f"notification on opening {name}: {toasts}"
     driver.execute_script("window.jupyterapp.commands.execute('notebook:run-all-cells');")
     state = _wait(f"all {state['n_code']} code cells of {name} to run", lambda: (
         (s := driver.execute_script(_JS_NOTEBOOK_STATE)) and s["kernel"] == "idle"
