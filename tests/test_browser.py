@@ -181,12 +181,15 @@ return {path: nb.context.path, kernel: kernel ? kernel.status : null,
 """
 
 _JS_VIEW = """
-// what the notebook's views show: images and text of Output widgets, HTML widgets outside
-// the parameter panels (the panels' own notes and warnings are not the view)
+// what the notebook's views show: images and text of Output widgets, Image widgets, HTML
+// widgets outside the parameter panels (the panels' own notes and warnings are not the view)
 const out = [];
 for (const el of document.querySelectorAll('.widget-output')) {
   out.push(el.innerText);
   for (const img of el.querySelectorAll('img')) { out.push('img:' + img.src.length + ':' + img.src.slice(-200)); }
+}
+for (const img of document.querySelectorAll('img.widget-image')) {  // ipywidgets.Image
+  out.push('img:' + img.src.length + ':' + img.src.slice(-200));
 }
 for (const el of document.querySelectorAll('.widget-html')) {
   if (!el.closest('.wb-param-panel')) { out.push(el.innerText); }
