@@ -154,3 +154,15 @@ def test_chessboard_order_check_sees_a_reversed_detection():
     det = CHESS.detect(img)
     assert not CHESS._starts_at_white(img, det.corners)
     assert CHESS._starts_at_white(img, det.corners[::-1].copy())
+
+
+@pytest.mark.parametrize("board", [CHESS, CHARUCO])
+def test_draw_detection(board):
+    img, _ = board.render(1000.0)
+    det = board.detect(img)
+    drawn = board.draw(img, det)
+    assert drawn.shape == img.shape + (3,) and drawn.dtype == np.uint8
+    colour = (drawn.max(axis=2).astype(int) - drawn.min(axis=2)) > 60  # coloured pixels were drawn
+    assert colour.sum() > 100 and not (img.ndim == 3)
+    plain = board.draw(img, None)
+    assert np.array_equal(plain[..., 0], img)

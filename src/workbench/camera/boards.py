@@ -362,6 +362,30 @@ class Board:
             marker_ids=np.asarray(mids if mids is not None else [], dtype=np.int64).ravel(),
         )
 
+    def draw(self, image: np.ndarray, detection: BoardDetection | None) -> np.ndarray:
+        """A BGR copy of ``image`` with the detection drawn (OpenCV's own drawing functions).
+
+        Chessboard: ``cv2.drawChessboardCorners`` (the coloured rows when complete);
+        ChArUco: the markers (``drawDetectedMarkers``) and corners with their ids
+        (``drawDetectedCornersCharuco``). ``None`` returns the plain copy.
+        """
+        img = np.asarray(image)
+        out = cv2.cvtColor(_to_gray(img), cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img[..., :3].copy()
+        out = np.ascontiguousarray(out, dtype=np.uint8)
+        if detection is None or len(detection) == 0:
+            return out
+        c = np.asarray(detection.corners, dtype=np.float32).reshape(-1, 1, 2)
+        if self.kind == "chessboard":
+            complete = len(detection) == self.n_corners
+            cv2.drawChessboardCorners(out, (self.cols, self.rows), c, complete)
+        else:
+            if len(detection.marker_ids):
+                mc = tuple(np.asarray(m, dtype=np.float32).reshape(1, 4, 2) for m in detection.marker_corners)
+                cv2.aruco.drawDetectedMarkers(out, mc, detection.marker_ids.reshape(-1, 1).astype(np.int32))
+            ids = detection.ids.reshape(-1, 1).astype(np.int32)
+            cv2.aruco.drawDetectedCornersCharuco(out, c, ids, (0, 0, 255))
+        return out
+
     def _detect_chessboard(self, gray: np.ndarray, subpix_window: int | None) -> BoardDetection | None:
         flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
         found, corners = cv2.findChessboardCorners(gray, (self.cols, self.rows), flags=flags)
