@@ -735,6 +735,8 @@ def _matrix_field(source: str, key: str, value: object,
         if sub not in value:
             raise CalibrationFileError(source, f"{key}.{sub}", "missing field")
     rows, cols, data = value["rows"], value["cols"], value["data"]
+    if isinstance(data, np.ndarray):
+        data = data.ravel().tolist()
     for sub, v in (("rows", rows), ("cols", cols)):
         if isinstance(v, bool) or not isinstance(v, int) or v < 0:
             raise CalibrationFileError(source, f"{key}.{sub}", f"expected an integer >= 0, "
