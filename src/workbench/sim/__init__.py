@@ -1,15 +1,34 @@
-"""Synthetic scenes with ground truth: a room, crates, walking people, simulated LiDARs.
+"""Synthetic scenes with ground truth: a room, crates, walking people, simulated LiDARs and cameras.
 
 ``make_scene(seed)`` builds a :class:`Scene`; ``scan(scene, t, lidar, rng)``
-simulates one LiDAR frame (Open3D ray casting) and ``simulate(out_dir, frames,
-seed)`` writes a whole recording in the deployed writer node's layout (see
-:mod:`workbench.io.recording`) with per-frame ground truth.
+simulates one LiDAR frame (Open3D ray casting), ``render_camera(scene, t, camera,
+T_cam_lidar, rng)`` the camera image of the same instant, and ``simulate(out_dir,
+frames, seed, camera=...)`` writes a whole recording in the deployed writer node's
+layout (see :mod:`workbench.io.recording` and :mod:`workbench.sim.generate`) with
+per-frame ground truth. ``simulate_calibration_session(out_dir, board, views, seed)``
+writes a calibration session (:mod:`workbench.sim.calib_session`).
 """
 
+from .calib_session import (
+    CALIB_SESSION_FORMAT,
+    board_corners_px,
+    sample_board_poses,
+    simulate_calibration_session,
+)
+from .camera import (
+    CLASS_COLORS,
+    CameraRender,
+    camera_T_cam_lidar,
+    default_camera,
+    render_camera,
+    time_render,
+    visible_boxes,
+)
 from .generate import simulate
 from .scene import (
     BACKGROUND,
     CLASSES,
+    BoardPlacement,
     Mount,
     Room,
     Scene,
@@ -21,8 +40,12 @@ from .sensors import LIDARS, RosetteLidar, SpinningLidar, get_lidar, scan, scan_
 
 __all__ = [
     "BACKGROUND",
+    "CALIB_SESSION_FORMAT",
     "CLASSES",
+    "CLASS_COLORS",
     "LIDARS",
+    "BoardPlacement",
+    "CameraRender",
     "Mount",
     "Room",
     "RosetteLidar",
@@ -30,9 +53,17 @@ __all__ = [
     "SceneConfig",
     "SceneObject",
     "SpinningLidar",
+    "board_corners_px",
+    "camera_T_cam_lidar",
+    "default_camera",
     "get_lidar",
     "make_scene",
+    "render_camera",
+    "sample_board_poses",
     "scan",
     "scan_with_labels",
     "simulate",
+    "simulate_calibration_session",
+    "time_render",
+    "visible_boxes",
 ]

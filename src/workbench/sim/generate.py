@@ -1,4 +1,35 @@
-"""Write a simulated recording in the deployed writer node's layout, with ground truth."""
+"""Write a simulated recording in the deployed writer node's layout, with ground truth.
+
+With a camera (``simulate(..., camera="plumb_bob")``, ``workbench sim --camera``) the
+recording also holds, beside the LiDAR files (which stay byte-identical to a run
+without a camera)::
+
+    DIR/image/frame000000.jpg ...   the camera image of each LiDAR frame (JPEG, BGR)
+    DIR/image/timestamps.csv        "<sec>.<nanosec>, <n>": the cloud's stamp + image_delay
+    DIR/camera_info.yaml            the TRUE camera (ROS camera_info / ost.yaml)
+    DIR/gt/instances000000.png      16-bit PNG instance ids: track_id + 1, 0 = background
+
+and ``ground_truth.json`` gains a top-level ``"camera"`` entry::
+
+    "camera": {"camera_info": "camera_info.yaml", "model": "plumb_bob",
+               "T_cam_lidar": 4x4, "image_delay_s": 0.0,
+               "supersample": 3, "noise_sigma": 1.5, "blur_sigma": 0.8,
+               "box_2d": "[x_min, y_min, x_max, y_max] inclusive pixel indices",
+               "instances": "16-bit PNG, track_id + 1, 0 = background"}
+
+and, per frame entry, the keys::
+
+    "image": "image/frame000000.jpg", "image_stamp": {"sec": s, "nanosec": ns},
+    "instances": "gt/instances000000.png",
+    "boxes_2d": [{"track_id": id, "class": str, "box": [x_min, y_min, x_max, y_max] | null,
+                  "n_pixels": n}, ...]     # aligned with "boxes"
+
+The image of frame ``k`` shows the scene at ``k / rate_hz + image_delay`` seconds and is
+stamped with that time: by default (``image_delay = 0``) the image and the cloud show
+the same instant and have equal stamps. ``box`` is the bounding box of the object's
+visible pixels in the instance image (occlusion-aware; null when it covers no pixel
+centre), ``n_pixels`` their number.
+"""
 
 from __future__ import annotations
 
@@ -8,17 +39,24 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
+from ..camera.models import CameraModel
 from ..errors import WorkbenchError
-from ..io.recording import RecordingWriter
+from ..geometry import check_transform
+from ..io.recording import RecordingWriter, image_name
 from .scene import CLASSES, Scene, SceneConfig, make_scene
 from .sensors import get_lidar, scan_with_labels
 
-__all__ = ["simulate", "frame_rng", "frame_stamp"]
+__all__ = ["simulate", "frame_rng", "frame_stamp", "image_rng"]
 
 
 def frame_rng(seed: int, index: int) -> np.random.Generator:
     """Noise generator of frame ``index``: independent of how many frames are simulated."""
     return np.random.default_rng(np.random.SeedSequence([int(seed), 1, int(index)]))
+
+
+def image_rng(seed: int, index: int) -> np.random.Generator:
+    """Image noise generator of frame ``index`` (a stream apart from the LiDAR's)."""
+    return np.random.default_rng(np.random.SeedSequence([int(seed), 2, int(index)]))
 
 
 def frame_stamp(index: int, rate_hz: float, start: tuple[int, int] = (0, 0)) -> tuple[int, int]:
@@ -39,6 +77,11 @@ def simulate(
     config: SceneConfig | None = None,
     overwrite: bool = False,
     start_stamp: tuple[int, int] = (0, 0),
+    camera: str | CameraModel | None = None,
+    T_cam_lidar: np.ndarray | None = None,
+    image_delay: float = 0.0,
+    supersample: int = 3,
+    jpeg_quality: int = 95,
 ) -> Path:
     """Simulate ``frames`` LiDAR frames and write them as a recording folder.
 
@@ -47,8 +90,9 @@ def simulate(
     (10k points at 10 Hz); a spinning sensor gives one revolution. The output
     (see :mod:`workbench.io.recording`): ``pcl/pclNNNNNN.pcd`` (ASCII, the
     sensor's fields), ``pcl/timestamps.csv``, ``gt/labelsNNNNNN.npy``,
-    ``ground_truth.json`` (boxes in the sensor frame) and ``scene.json``. The
-    folder appears only when complete; the same seed gives byte-identical files.
+    ``ground_truth.json`` (boxes in the sensor frame) and ``scene.json``; with a
+    ``camera``, the images and their ground truth (module docstring). The folder
+    appears only when complete; the same seed gives byte-identical files.
 
     Parameters
     ----------
@@ -72,6 +116,18 @@ def simulate(
         Replace an existing ``out_dir`` once the new recording is complete.
     start_stamp : (int, int)
         ``(sec, nanosec)`` of the first frame.
+    camera : {"plumb_bob", "equidistant"} or CameraModel, optional
+        Add a camera image per frame (:func:`~workbench.sim.camera.default_camera` for
+        a name). None (default): LiDAR only.
+    T_cam_lidar : (4, 4) array_like, optional
+        The camera's mounting (default :func:`~workbench.sim.camera.camera_T_cam_lidar`).
+    image_delay : float
+        Seconds between a cloud's instant and its image's (>= 0; the image shows the
+        scene at that later time and is stamped with it).
+    supersample : int
+        Sub-pixel rays per pixel and axis (odd).
+    jpeg_quality : int
+        JPEG quality of the images.
 
     Returns
     -------
@@ -83,6 +139,20 @@ def simulate(
     if not rate_hz > 0:
         raise WorkbenchError(f"simulate: rate_hz must be > 0, got {rate_hz}")
     sensor = get_lidar(lidar)
+    cam = T_cl = None
+    if camera is not None:
+        from .camera import camera_T_cam_lidar, default_camera
+
+        cam = default_camera(camera) if isinstance(camera, str) else camera
+        if not isinstance(cam, CameraModel):
+            raise WorkbenchError(
+                f"simulate: camera must be 'plumb_bob', 'equidistant' or a CameraModel, "
+                f"got {type(camera).__name__}")
+        T_cl = (camera_T_cam_lidar() if T_cam_lidar is None
+                else check_transform(T_cam_lidar, "T_cam_lidar"))
+        if not 0 <= image_delay < 1.0 / rate_hz:
+            raise WorkbenchError(
+                f"simulate: image_delay must be in [0, {1.0 / rate_hz}) s, got {image_delay}")
     scn = scene if scene is not None else make_scene(seed, config)
     mount = scn.mount
     meta = {
@@ -97,11 +167,26 @@ def simulate(
         },
         "classes": list(CLASSES),
     }
+    if cam is not None:
+        meta["camera"] = {
+            "camera_info": "camera_info.yaml",
+            "model": cam.distortion_model,
+            "T_cam_lidar": (T_cl + 0.0).tolist(),
+            "image_delay_s": float(image_delay),
+            "supersample": int(supersample),
+            "noise_sigma": _NOISE_SIGMA,
+            "blur_sigma": _BLUR_SIGMA,
+            "box_2d": "[x_min, y_min, x_max, y_max] inclusive pixel indices",
+            "instances": "16-bit PNG, track_id + 1, 0 = background",
+        }
+    desc = f"sim {sensor.name}" + ("" if cam is None else f" + {cam.distortion_model} camera")
     with RecordingWriter(out_dir, overwrite=overwrite) as writer:
         writer.write_json("scene.json", scn.to_dict())
-        for k in tqdm(
-            range(int(frames)), desc=f"sim {sensor.name}", unit="frame", disable=not progress
-        ):
+        if cam is not None:
+            from ..io.calibration import camera_info_text
+
+            writer.write_file("camera_info.yaml", camera_info_text(cam).encode())
+        for k in tqdm(range(int(frames)), desc=desc, unit="frame", disable=not progress):
             t = k / rate_hz
             cloud, labels = scan_with_labels(
                 scn, t, sensor, frame_rng(seed, k), duration=1.0 / rate_hz
@@ -110,11 +195,46 @@ def simulate(
             counts = np.bincount(
                 labels[labels >= 0], minlength=max((b.track_id for b in boxes), default=-1) + 1
             )
+            extra = None
+            if cam is not None:
+                extra = _camera_frame(writer, scn, k, t, rate_hz, start_stamp, cam, T_cl,
+                                      seed, image_delay, supersample, jpeg_quality, boxes)
             writer.add(
                 cloud,
                 frame_stamp(k, rate_hz, start_stamp),
                 boxes=boxes,
                 n_points=[int(counts[b.track_id]) for b in boxes],
                 labels=labels,
+                extra=extra,
             )
         return writer.finish(meta)
+
+
+_NOISE_SIGMA = 1.5
+_BLUR_SIGMA = 0.8
+
+
+def _camera_frame(writer, scn, k, t, rate_hz, start_stamp, cam, T_cl, seed, image_delay,
+                  supersample, jpeg_quality, boxes) -> dict:
+    """Render, write the image and the instance PNG of frame ``k``; its ground-truth keys."""
+    from .camera import render_camera, visible_boxes
+
+    frame = render_camera(scn, t + image_delay, cam, T_cl, image_rng(seed, k),
+                          supersample=supersample, noise_sigma=_NOISE_SIGMA,
+                          blur_sigma=_BLUR_SIGMA)
+    base = frame_stamp(k, rate_hz, start_stamp)
+    ns = base[0] * 1_000_000_000 + base[1] + round(image_delay * 1e9)
+    stamp = (ns // 1_000_000_000, ns % 1_000_000_000)
+    n = writer.add_image(frame.image, stamp, quality=jpeg_quality)
+    inst_rel = f"gt/instances{n:06d}.png"
+    writer.write_file(inst_rel, frame.instance_png())
+    boxes_2d, n_pix = visible_boxes(frame.instance, [b.track_id for b in boxes])
+    return {
+        "image": f"image/{image_name(n)}",
+        "image_stamp": {"sec": int(stamp[0]), "nanosec": int(stamp[1])},
+        "instances": inst_rel,
+        "boxes_2d": [
+            {"track_id": int(b.track_id), "class": b.label, "box": bx, "n_pixels": int(c)}
+            for b, bx, c in zip(boxes, boxes_2d, n_pix, strict=True)
+        ],
+    }

@@ -12,6 +12,13 @@ other nor the walls and lie inside the sensor's view (the MID-70 cone, the
 narrowest of the simulated LiDARs). People walk closed piecewise-linear paths at
 a constant speed, facing along their heading. :meth:`Scene.raycasting_scene`
 builds the Open3D ray-casting scene of one instant in the sensor frame.
+
+Calibration boards (:class:`BoardPlacement`) are thin plates with a printed
+face: a chessboard or ChArUco :class:`~workbench.camera.Board` at a 6-DoF pose
+``T_room_board`` (board frame: z = 0 on the printed face, z pointing into the
+plate, away from a camera that sees the pattern unmirrored). The LiDAR sees the
+plate like any object, with the placement's own ``track_id`` as instance label;
+the camera renderer (:mod:`workbench.sim.camera`) textures its face.
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ __all__ = [
     "Room",
     "Mount",
     "SceneObject",
+    "BoardPlacement",
     "Scene",
     "SceneConfig",
     "make_scene",
@@ -48,6 +56,8 @@ SCENE_FORMAT = "workbench.scene/1"
 
 _FLOOR_REFLECTIVITY = 0.25
 _WALL_REFLECTIVITY = 0.6
+#: Texture pixels per board square of a board's printed face (geometry and texture agree).
+BOARD_TEXELS_PER_SQUARE = 64
 
 
 @dataclass(frozen=True)
@@ -247,6 +257,138 @@ class SceneObject:
         )
 
 
+@dataclass(frozen=True, eq=False)
+class BoardPlacement:
+    """A calibration board in the scene: a thin plate with a printed chessboard or ChArUco face.
+
+    Parameters
+    ----------
+    spec : str
+        Board spec, ``chessboard:COLSxROWS`` or ``charuco:COLSxROWS:DICT``
+        (:meth:`workbench.camera.Board.parse`).
+    square : float
+        Square side, metres.
+    T_room_board : (4, 4) array_like
+        Pose of the board frame in the room frame (z = 0 on the printed face,
+        z pointing into the plate).
+    marker : float, optional
+        ArUco marker side (ChArUco only), metres.
+    track_id : int
+        Instance label of the plate's LiDAR points and camera pixels.
+    margin : float, optional
+        White border around the printed pattern, metres (default one square); the
+        plate is exactly the printed pattern plus this border.
+    thickness : float
+        Plate thickness behind the printed face, metres.
+    reflectivity : float
+        Diffuse reflectivity of the plate for the LiDAR.
+    """
+
+    spec: str
+    square: float
+    T_room_board: np.ndarray
+    marker: float | None = None
+    track_id: int = 0
+    margin: float | None = None
+    thickness: float = 0.005
+    reflectivity: float = 0.7
+
+    def __post_init__(self) -> None:
+        T = np.asarray(self.T_room_board, dtype=np.float64)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise WorkbenchError(
+                f"board {self.spec}: T_room_board must be a finite 4x4 matrix, got shape {T.shape}"
+            )
+        R = T[:3, :3]
+        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+            raise WorkbenchError(f"board {self.spec}: T_room_board is not a rigid transform")
+        if not self.thickness > 0:
+            raise WorkbenchError(f"board {self.spec}: thickness must be > 0, got {self.thickness}")
+        object.__setattr__(self, "T_room_board", T)
+        self.board()  # validate the spec now (BoardError names what is wrong)
+
+    def board(self):
+        """The :class:`workbench.camera.Board` printed on the plate."""
+        from ..camera.boards import Board
+
+        return Board.parse(self.spec, square=self.square, marker=self.marker)
+
+    @property
+    def margin_m(self) -> float:
+        """White border in metres (``margin`` or one square)."""
+        return float(self.square if self.margin is None else self.margin)
+
+    @property
+    def px_per_m(self) -> float:
+        """Resolution of the printed face's texture (:data:`BOARD_TEXELS_PER_SQUARE` per square)."""
+        return BOARD_TEXELS_PER_SQUARE / float(self.square)
+
+    def texture(self) -> tuple[np.ndarray, tuple[float, float]]:
+        """The printed face: ``(image (H, W) uint8, origin_xy)`` of :meth:`Board.render`."""
+        return _board_texture(self.spec, float(self.square), self.marker, self.margin_m)
+
+    def face_extent(self) -> tuple[float, float, float, float]:
+        """``(xmin, ymin, xmax, ymax)`` of the plate's face in the board frame (the texture's extent)."""
+        tex, (ox, oy) = self.texture()
+        p = self.px_per_m
+        return ox, oy, ox + tex.shape[1] / p, oy + tex.shape[0] / p
+
+    def mesh(self) -> tuple[np.ndarray, np.ndarray]:
+        """Room-frame plate mesh: vertices (8, 3), triangles (12, 3); triangles 0 and 1 are the face."""
+        x0, y0, x1, y1 = self.face_extent()
+        t = self.thickness
+        v = np.array(
+            [[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0],
+             [x0, y0, t], [x1, y0, t], [x1, y1, t], [x0, y1, t]],
+            dtype=np.float64,
+        )  # fmt: skip
+        return transform_points(self.T_room_board, v), _PLATE_TRIS
+
+    def to_dict(self) -> dict:
+        """JSON-ready representation (inverse of :meth:`from_dict`)."""
+        return {
+            "spec": self.spec,
+            "square": float(self.square),
+            "marker": None if self.marker is None else float(self.marker),
+            "track_id": int(self.track_id),
+            "margin": None if self.margin is None else float(self.margin),
+            "thickness": float(self.thickness),
+            "reflectivity": float(self.reflectivity),
+            "T_room_board": (self.T_room_board + 0.0).tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> BoardPlacement:
+        """Build a placement from :meth:`to_dict` output."""
+        return cls(
+            spec=str(d["spec"]),
+            square=float(d["square"]),
+            T_room_board=np.asarray(d["T_room_board"], dtype=np.float64),
+            marker=None if d.get("marker") is None else float(d["marker"]),
+            track_id=int(d.get("track_id", 0)),
+            margin=None if d.get("margin") is None else float(d["margin"]),
+            thickness=float(d.get("thickness", 0.005)),
+            reflectivity=float(d.get("reflectivity", 0.7)),
+        )
+
+
+_TEXTURE_CACHE: dict[tuple, tuple[np.ndarray, tuple[float, float]]] = {}
+
+
+def _board_texture(spec: str, square: float, marker: float | None, margin: float):
+    key = (spec, square, marker, margin)
+    if key not in _TEXTURE_CACHE:
+        from ..camera.boards import Board
+
+        board = Board.parse(spec, square=square, marker=marker)
+        tex, origin = board.render(BOARD_TEXELS_PER_SQUARE / square, margin=margin)
+        tex.setflags(write=False)
+        if len(_TEXTURE_CACHE) >= 8:
+            _TEXTURE_CACHE.pop(next(iter(_TEXTURE_CACHE)))
+        _TEXTURE_CACHE[key] = (tex, origin)
+    return _TEXTURE_CACHE[key]
+
+
 @dataclass(frozen=True)
 class Scene:
     """A room, a sensor mount and the objects in it.
@@ -258,12 +400,15 @@ class Scene:
     objects : tuple of SceneObject
     seed : int or None
         Seed the scene was generated from (informative).
+    boards : tuple of BoardPlacement
+        Calibration boards (none in generated scenes; calibration sessions place them).
     """
 
     room: Room = field(default_factory=Room)
     mount: Mount = field(default_factory=Mount)
     objects: tuple[SceneObject, ...] = ()
     seed: int | None = None
+    boards: tuple[BoardPlacement, ...] = ()
 
     def boxes(self, t: float, frame: str = "lidar") -> list[Box3D]:
         """Ground-truth boxes of every object at time ``t``.
@@ -315,13 +460,17 @@ class Scene:
         Returns
         -------
         scene : open3d.t.geometry.RaycastingScene
-            Floor, walls (and ceiling) plus every object at its pose at ``t``,
-            expressed in the sensor frame (rays start at the origin).
+            Floor, walls (and ceiling) plus every object at its pose at ``t``, then
+            every board plate, expressed in the sensor frame (rays start at the origin).
         instance : (G,) int32 ndarray
-            Instance label of each geometry id: the object's ``track_id`` or
-            :data:`BACKGROUND`.
+            Instance label of each geometry id: the object's (board's) ``track_id``
+            or :data:`BACKGROUND`.
         reflectivity : (G,) float64 ndarray
             Diffuse reflectivity of each geometry id.
+
+        See Also
+        --------
+        geometry_kinds : what each geometry id is.
         """
         import open3d as o3d
 
@@ -345,11 +494,27 @@ class Scene:
         for obj in self.objects:
             verts, tris = obj.mesh(t)
             add(verts, tris, obj.track_id, obj.reflectivity)
+        for board in self.boards:
+            verts, tris = board.mesh()
+            add(verts, tris, board.track_id, board.reflectivity)
         return rc, np.array(instance, dtype=np.int32), np.array(refl, dtype=np.float64)
 
+    def geometry_kinds(self) -> list[str]:
+        """What each geometry id of :meth:`raycasting_scene` is, in id order.
+
+        Returns
+        -------
+        list of str
+            ``"floor"``, ``"wall"`` (four), ``"ceiling"`` (when the room has one),
+            then each object's class (:attr:`SceneObject.label`), then ``"board"``
+            for each board plate (in :attr:`boards` order).
+        """
+        room = ["floor"] + ["wall"] * 4 + (["ceiling"] if self.room.ceiling else [])
+        return room + [o.label for o in self.objects] + ["board"] * len(self.boards)
+
     def to_dict(self) -> dict:
-        """JSON-ready description (what ``scene.json`` holds)."""
-        return {
+        """JSON-ready description (what ``scene.json`` holds; ``boards`` only when there are any)."""
+        d = {
             "format": SCENE_FORMAT,
             "seed": self.seed,
             "frame": "room",
@@ -362,6 +527,9 @@ class Scene:
             "mount": {"xyz": list(self.mount.xyz), "yaw": self.mount.yaw},
             "objects": [o.to_dict() for o in self.objects],
         }
+        if self.boards:
+            d["boards"] = [b.to_dict() for b in self.boards]
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> Scene:
@@ -376,6 +544,7 @@ class Scene:
                 mount=Mount(xyz=tuple(d["mount"]["xyz"]), yaw=d["mount"].get("yaw", 0.0)),
                 objects=tuple(SceneObject.from_dict(o) for o in d["objects"]),
                 seed=d.get("seed"),
+                boards=tuple(BoardPlacement.from_dict(b) for b in d.get("boards", [])),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise WorkbenchError(f"scene: malformed description ({exc!r})") from exc
@@ -647,6 +816,19 @@ _BOX_TRIS = np.array(
         [1, 2, 6], [1, 6, 5],  # +x
         [2, 3, 7], [2, 7, 6],  # +y
         [3, 0, 4], [3, 4, 7],  # -x
+    ]
+)  # fmt: skip
+
+
+# plate: face (z = 0, normal -z) first, then the back (+z) and the four sides
+_PLATE_TRIS = np.array(
+    [
+        [0, 2, 1], [0, 3, 2],  # face (normal -z, towards the viewer)
+        [4, 5, 6], [4, 6, 7],  # back
+        [0, 5, 1], [0, 4, 5],
+        [1, 6, 2], [1, 5, 6],
+        [2, 7, 3], [2, 6, 7],
+        [3, 4, 0], [3, 7, 4],
     ]
 )  # fmt: skip
 
