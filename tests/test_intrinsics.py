@@ -307,3 +307,67 @@ def test_to_json_document(chess_result):
     assert {"rms", "K", "D", "image_size", "per_view", "rejected", "coverage"} <= doc.keys()
     assert np.asarray(doc["K"]).shape == (3, 3) and len(doc["D"]) == 5 and doc["image_size"] == [640, 480]
     assert doc["coverage"].keys() == {"x", "y", "size", "skew"} and doc["rejected"] == []
+
+
+# ---------------------------------------------------------------------------- generated sessions
+SESSION_BOARD = Board.parse("chessboard:9x6", square=0.06)
+
+
+@pytest.fixture(scope="module", params=["plumb_bob", "equidistant"])
+def session(request, tmp_path_factory):
+    """A generated 15-view session (true camera in calib_truth.json) and its calibration."""
+    import json
+
+    from workbench.io.calibration import camera_from_camera_info_dict
+    from workbench.sim import simulate_calibration_session
+
+    model = request.param
+    out = simulate_calibration_session(tmp_path_factory.mktemp(f"calib_{model}") / "session",
+                                       SESSION_BOARD, 15, 0, camera_model=model, progress=False)
+    truth = json.loads((out / "calib_truth.json").read_text())
+    true_cam = camera_from_camera_info_dict(truth["camera"])
+    files = [out / v["image"] for v in truth["views"]]
+    result = calibrate_intrinsics(files, SESSION_BOARD, model=model, progress=False)
+    return model, truth, true_cam, files, result
+
+
+def _true_corners(view) -> tuple[np.ndarray, np.ndarray]:
+    c = np.array([[np.nan, np.nan] if p is None else p for p in view["corners_px"]], dtype=float)
+    ok = ~np.isnan(c[:, 0])
+    return c, ok
+
+
+def test_generated_session_intrinsics_within_0p3_percent(session):
+    model, truth, true_cam, files, r = session
+    assert r.camera.distortion_model == model == truth["camera"]["distortion_model"]
+    assert len(r.per_view) >= 14 and all(why == "board not found" for why in r.rejected.values())
+    for k in ("fx", "fy", "cx", "cy"):
+        est, ref = getattr(r.camera, k), getattr(true_cam, k)
+        assert abs(est - ref) < 0.003 * ref, (k, est, ref)
+
+
+def test_generated_session_reprojects_true_corners(session):
+    model, truth, true_cam, files, r = session
+    op = SESSION_BOARD.object_points()
+    with_poses, refit = [], []
+    for view, f in zip(truth["views"], files, strict=True):
+        if f.name not in r.T_cam_board:
+            continue
+        c, ok = _true_corners(view)
+        # the estimated model with its estimated pose of the view
+        T = r.T_cam_board[f.name]
+        uv, _ = r.camera.project(op @ T[:3, :3].T + T[:3, 3])
+        with_poses.append(np.linalg.norm(uv[ok] - c[ok], axis=1))
+        # the estimated model with the pose OpenCV fits to the true corners
+        K, D = r.camera.K, r.camera.D
+        if model == "equidistant":
+            xy = cv2.fisheye.undistortPoints(c[ok].reshape(-1, 1, 2), K, D)
+            _, rv, tv = cv2.solvePnP(op[ok], xy, np.eye(3), None)
+            proj = cv2.fisheye.projectPoints(op[ok].reshape(-1, 1, 3), rv, tv, K, D)[0]
+        else:
+            _, rv, tv = cv2.solvePnP(op[ok], c[ok], K, D)
+            proj = cv2.projectPoints(op[ok], rv, tv, K, D)[0]
+        refit.append(np.linalg.norm(proj.reshape(-1, 2) - c[ok], axis=1))
+    for errs in (with_poses, refit):
+        e = np.concatenate(errs)
+        assert np.sqrt(np.mean(e**2)) < 0.1
