@@ -300,7 +300,9 @@ def run_calibrate_bench(repeat: int = 7, *, progress: bool = True) -> dict:
     * ``solve``: :meth:`IntrinsicsCalibrator.calibrate` on those detections against
       ``cv2.calibrateCamera`` on the same corners.
 
-    Medians of ``repeat`` runs after one untimed run each; the RMS of both is reported.
+    Ours and OpenCV's run alternately, ``repeat`` times each after one untimed run, and the
+    medians are reported (a shared machine's load then weighs on both alike); the RMS of
+    both is reported too.
 
     Returns
     -------
@@ -363,12 +365,11 @@ def run_calibrate_bench(repeat: int = 7, *, progress: bool = True) -> dict:
 
     corners_ref = bare_corners(True)
     with tqdm(total=6 * repeat, desc="bench calibrate", unit="run", disable=not progress) as bar:
-        ours_ms, res = _median_ms(ours_total, repeat, bar)
-        ref_ms, ref = _median_ms(opencv_total, repeat, bar)
-        det_ms, _ = _median_ms(ours_detect, repeat, bar)
-        det_ref_ms, _ = _median_ms(lambda: bare_corners(True), repeat, bar)
-        solve_ms, _ = _median_ms(ours_solve, repeat, bar)
-        solve_ref_ms, ref_sub = _median_ms(lambda: bare_solve(corners_ref), repeat, bar)
+        (ours_ms, res), (ref_ms, ref) = _paired_median_ms(ours_total, opencv_total, repeat, bar)
+        (det_ms, _), (det_ref_ms, _) = _paired_median_ms(ours_detect, lambda: bare_corners(True), repeat, bar)
+        (solve_ms, _), (solve_ref_ms, ref_sub) = _paired_median_ms(
+            ours_solve, lambda: bare_solve(corners_ref), repeat, bar
+        )
 
     def stage(a: float, b: float) -> dict:
         return {"ours_ms": round(a, 3), "opencv_ms": round(b, 3), "ratio": round(a / b, 3) if b > 0 else None}
@@ -390,6 +391,25 @@ def run_calibrate_bench(repeat: int = 7, *, progress: bool = True) -> dict:
             "opencv = findChessboardCorners + calibrateCamera (no subpixel refinement)",
         ],
     }
+
+
+def _paired_median_ms(
+    fa: Callable[[], object], fb: Callable[[], object], repeat: int, bar: tqdm
+) -> tuple[tuple[float, object], tuple[float, object]]:
+    """Medians of two functions run alternately (a, b, a, b, ...), so that a machine whose
+    load changes during the run affects both alike; one untimed call of each first."""
+    out_a, out_b = fa(), fb()
+    ta, tb = [], []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out_a = fa()
+        t1 = time.perf_counter()
+        out_b = fb()
+        t2 = time.perf_counter()
+        ta.append((t1 - t0) * 1e3)
+        tb.append((t2 - t1) * 1e3)
+        bar.update(2)
+    return (statistics.median(ta), out_a), (statistics.median(tb), out_b)
 
 
 def format_calibrate_table(result: dict) -> str:
