@@ -31,11 +31,13 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 from scipy.optimize import least_squares
+from tqdm.auto import tqdm
 
 from ..errors import ShapeError
 from ..geometry import check_transform
 from ..types import Cloud
 from .extrinsics import (
+    AXES,
     POOR_ROT_DEG,
     POOR_TRANS_M,
     ExtrinsicsError,
@@ -97,10 +99,86 @@ def scan_lines(points: np.ndarray, ring: np.ndarray | None = None) -> np.ndarray
     return ring[order][np.argsort(order)], order
 
 
+def _edge_between(p_near: np.ndarray, p_far: np.ndarray, r_near: np.ndarray,
+                  r_far: np.ndarray) -> np.ndarray:
+    """The outline between a near and a far return: the near range along the mid ray.
+
+    The near point of a range jump lies inside the occluding object by up to one angular step
+    (half a step on average); the ray half way to the far return is the unbiased guess.
+    """
+    d = p_near / r_near[:, None] + p_far / r_far[:, None]
+    return d / np.linalg.norm(d, axis=1, keepdims=True) * r_near[:, None]
+
+
+def _across_line_edges(p, r, lines, az, keep, step, depth_jump, depth_jump_rel, unbiased
+                       ) -> np.ndarray:
+    """Depth edges between neighbouring scan lines (the upper and lower outlines of objects).
+
+    The lines are ranked by their mean elevation; each point is paired with the point of the
+    next line up nearest in azimuth (within two azimuth steps). A pair is an edge when the
+    ranges jump (as within a line) and the near point's other vertical neighbour has its range
+    (a face, not the ground, whose range grows from line to line).
+    """
+    m = len(p)
+    if m < 10 or lines.max(initial=0) < 1:
+        return np.zeros((0, 3))
+    el = np.arctan2(p[:, 2], np.hypot(p[:, 0], p[:, 1]))
+    nl = int(lines.max()) + 1
+    cnt = np.bincount(lines, minlength=nl)
+    mean_el = np.bincount(lines, el, minlength=nl) / np.maximum(cnt, 1)
+    valid_line = cnt >= 10
+    order_l = np.argsort(np.where(valid_line, mean_el, np.inf))
+    rank = np.empty(nl, np.int64)
+    rank[order_l] = np.arange(nl)
+    rk = rank[lines]
+    sel = np.flatnonzero(keep & valid_line[lines])
+    key = rk[sel] * 10.0 + (az[sel] + np.pi)
+    o = np.argsort(key)
+    skey, sidx = key[o], sel[o]
+    gaps = np.diff(np.sort(mean_el[valid_line]))
+    gap_ok = np.median(gaps) * 2.5 if len(gaps) else 0.0
+
+    def neighbour(d: int) -> np.ndarray:
+        """Index of the point of the line ``d`` ranks up nearest in azimuth, or -1."""
+        tgt = (rk + d) * 10.0 + (az + np.pi)
+        pos = np.searchsorted(skey, tgt)
+        best = np.full(m, -1)
+        bestd = np.full(m, np.inf)
+        for c in (pos - 1, pos):
+            cc = np.clip(c, 0, len(skey) - 1)
+            j = sidx[cc]
+            ok = (c >= 0) & (c < len(skey)) & (rk[j] == rk + d)
+            dd = np.abs(np.angle(np.exp(1j * (az[j] - az))))
+            better = ok & (dd < bestd)
+            best = np.where(better, j, best)
+            bestd = np.where(better, dd, bestd)
+        best[bestd > 2.5 * max(step, 1e-4)] = -1
+        best[~keep] = -1
+        lj = lines[np.clip(best, 0, m - 1)]
+        best[np.abs(mean_el[lj] - mean_el[lines]) > abs(d) * gap_ok] = -1
+        return best
+
+    up, down = neighbour(1), neighbour(-1)
+    a = np.flatnonzero(up >= 0)
+    b = up[a]
+    jump = np.abs(r[a] - r[b]) > np.maximum(depth_jump, depth_jump_rel * np.minimum(r[a], r[b]))
+    a, b = a[jump], b[jump]
+    a_near = r[a] < r[b]
+    near = np.where(a_near, a, b)
+    far = np.where(a_near, b, a)
+    other = np.where(a_near, down[a], up[b])  # the near point's neighbour away from the jump
+    oc = np.clip(other, 0, m - 1)
+    face = (other >= 0) & (np.abs(r[oc] - r[near]) < 0.03 * r[near])
+    near, far = near[face], far[face]
+    if not unbiased:
+        return p[near]
+    return _edge_between(p[near], p[far], r[near], r[far])
+
+
 def lidar_edge_points(cloud: Cloud | np.ndarray, *, depth_jump: float = 0.5,
                       depth_jump_rel: float = 0.1, intensity_jump: float | None = None,
-                      max_range: float = 60.0, min_range: float = 1.0) -> tuple[np.ndarray,
-                                                                                 np.ndarray]:
+                      max_range: float = 60.0, min_range: float = 1.0, across: bool = False,
+                      unbiased: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Depth and intensity discontinuities of a scan.
 
     Along each scan line (:func:`scan_lines`), neighbouring points ``a, b`` (angular gap at
@@ -188,8 +266,15 @@ def lidar_edge_points(cloud: Cloud | np.ndarray, *, depth_jump: float = 0.5,
     far_thr = np.maximum(depth_jump, depth_jump_rel * r[a])
     clean = (linked(lo, hi) & smooth(a, a1, 0.03) & smooth(a1, a2, 0.03)
              & (r[b1c] - r[a] > far_thr))
-    out = [p[np.unique(a[clean])]]
+    ac, bc = a[clean], b[clean]
+    _, first = np.unique(ac, return_index=True)
+    ac, bc = ac[first], bc[first]
+    out = [_edge_between(p[ac], p[bc], r[ac], r[bc]) if unbiased else p[ac]]
     kinds = [np.zeros(len(out[0]), np.int64)]
+    if across:
+        e = _across_line_edges(p, r, lines, az, k, step, depth_jump, depth_jump_rel, unbiased)
+        out.append(e)
+        kinds.append(np.full(len(e), 2, np.int64))
     if inten is not None:
         I_ = np.asarray(inten, dtype=np.float64).reshape(-1)[idx]
         dI = np.abs(I_[1:] - I_[:-1])
@@ -214,8 +299,8 @@ def lidar_edge_points(cloud: Cloud | np.ndarray, *, depth_jump: float = 0.5,
 
 def image_edge_distance(image: np.ndarray, *, blur: float = 1.0, low: float | None = None,
                         high: float | None = None, across_rows: float | None = None,
-                        min_length: int = 40
-                        ) -> np.ndarray:
+                        along_rows: float | None = None, min_length: int = 40,
+                        subpixel: bool = True) -> np.ndarray:
     """Distance (px) from every pixel to the nearest Canny edge of an image.
 
     Parameters
@@ -261,7 +346,54 @@ def image_edge_distance(image: np.ndarray, *, blur: float = 1.0, low: float | No
         gx = cv2.Sobel(img, cv2.CV_32F, 1, 0)
         gy = cv2.Sobel(img, cv2.CV_32F, 0, 1)
         edges = np.where(np.abs(gx) >= across_rows * np.abs(gy), edges, 0).astype(np.uint8)
-    return cv2.distanceTransform(np.where(edges > 0, 0, 255).astype(np.uint8), cv2.DIST_L2, 5)
+    if along_rows is not None:
+        # keep edges a vertical line crosses: |gy| >= along_rows * |gx|
+        gx = cv2.Sobel(img, cv2.CV_32F, 1, 0)
+        gy = cv2.Sobel(img, cv2.CV_32F, 0, 1)
+        edges = np.where(np.abs(gy) >= along_rows * np.abs(gx), edges, 0).astype(np.uint8)
+    inv = np.where(edges > 0, 0, 255).astype(np.uint8)
+    if not subpixel or not (edges > 0).any():
+        return cv2.distanceTransform(inv, cv2.DIST_L2, 5)
+    return _subpixel_distance(img, edges > 0, inv)
+
+
+def _subpixel_distance(img: np.ndarray, edge: np.ndarray, inv: np.ndarray) -> np.ndarray:
+    """Distance to the nearest edge at subpixel precision.
+
+    Each edge pixel is moved along its gradient to the peak of the gradient magnitude (a
+    parabola through three samples) and stands for a short line across the gradient; a pixel's
+    distance is to the line of its nearest edge pixel (``cv2.distanceTransformWithLabels``),
+    growing as the Euclidean distance beyond one pixel along the line. Canny puts an edge on a
+    pixel centre, on one side of a step chosen by the tie rule of its non-maximum suppression;
+    objects brighter than their surroundings then shrink by half a pixel, which biases the
+    translation along the viewing axis by about a centimetre at these ranges.
+    """
+    f = img.astype(np.float32)
+    gx = cv2.Sobel(f, cv2.CV_32F, 1, 0)
+    gy = cv2.Sobel(f, cv2.CV_32F, 0, 1)
+    mag = np.hypot(gx, gy)
+    ev, eu = np.nonzero(edge)  # row-major: the order of the labels
+    m0 = mag[ev, eu]
+    nx = gx[ev, eu] / np.maximum(m0, 1e-6)
+    ny = gy[ev, eu] / np.maximum(m0, 1e-6)
+    pts = np.column_stack([eu, ev]).astype(np.float64)
+    mp = _sample(mag, pts + np.column_stack([nx, ny]))
+    mm = _sample(mag, pts - np.column_stack([nx, ny]))
+    den = mm - 2 * m0 + mp
+    off = np.where(den < -1e-6, 0.5 * (mm - mp) / np.where(den < -1e-6, den, -1.0), 0.0)
+    off = np.clip(off, -0.5, 0.5)
+    qx = eu + off * nx
+    qy = ev + off * ny
+    _, lab = cv2.distanceTransformWithLabels(inv, cv2.DIST_L2, 5,
+                                             labelType=cv2.DIST_LABEL_PIXEL)
+    li = lab.astype(np.int64) - 1
+    h, w = img.shape
+    V, U = np.mgrid[0:h, 0:w]
+    dx = U - qx[li]
+    dy = V - qy[li]
+    perp = np.abs(dx * nx[li] + dy * ny[li])
+    along = np.abs(dx * ny[li] - dy * nx[li])
+    return np.sqrt(perp ** 2 + np.maximum(along - 1.0, 0.0) ** 2).astype(np.float32)
 
 
 def _sample(field: np.ndarray, uv: np.ndarray) -> np.ndarray:
@@ -290,6 +422,7 @@ class _Problem:
         self.margin = margin
         self.edges = edges  # list of (M_f, 3)
         self.sel = [np.ones(len(e), bool) for e in edges]
+        self.group_w = [1.0] * len(edges)
         self.trans_prior_m = None
         self.x_prior = np.zeros(6)
 
@@ -314,7 +447,8 @@ class _Problem:
                 uv[:, 1] < h - m)
 
     def residuals(self, x, cap, weights=None, prior=True):
-        res = [np.minimum(_sample(f, uv), cap) for f, uv in zip(self.fields, self.project(x), strict=False)]
+        res = [gw * np.minimum(_sample(f, uv), cap) for f, uv, gw in
+               zip(self.fields, self.project(x), self.group_w, strict=True)]
         r = np.concatenate(res) if res else np.zeros(0)
         r = r if weights is None else r * weights
         if prior and self.trans_prior_m is not None:
@@ -331,15 +465,32 @@ _SCALE = np.array([1e-2] * 3 + [1e-2] * 3)
 
 
 def _solve(prob: _Problem, x0: np.ndarray, caps: Sequence[float], weights=None,
-           max_nfev: int = 60) -> tuple[np.ndarray, float]:
-    z = np.asarray(x0, dtype=np.float64) / _SCALE
+           max_nfev: int = 60, prior: bool = True, free: np.ndarray | None = None
+           ) -> tuple[np.ndarray, float]:
+    """Minimise the capped edge distance from ``x0`` over the ``free`` axes (default all)."""
+    x = np.array(x0, dtype=np.float64)
+    free = np.ones(6, bool) if free is None else np.asarray(free, bool)
+
+    def full(zz):
+        xx = x.copy()
+        xx[free] = zz * _SCALE[free]
+        return xx
+
+    z = x[free] / _SCALE[free]
     for cap in caps:
-        sol = least_squares(lambda zz, c=cap: prob.residuals(zz * _SCALE, c, weights), z,
+        sol = least_squares(lambda zz, c=cap: prob.residuals(full(zz), c, weights, prior), z,
                             method="trf", diff_step=0.05, max_nfev=max_nfev)
         z = sol.x
-    x = z * _SCALE
+    x = full(z)
     r = prob.residuals(x, caps[-1], weights, prior=False)
     return x, float(np.mean(r ** 2))
+
+
+def _second_moment(samples: list) -> np.ndarray:
+    """``mean(x x^T)`` of perturbations about the solution (a spread that includes the offset
+    of the samples' mean from the solution)."""
+    a = np.asarray(samples, dtype=np.float64).reshape(-1, 6)
+    return a.T @ a / max(len(a), 1)
 
 
 def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
@@ -347,14 +498,17 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
                       frame_names: Sequence[str] | None = None,
                       grid_deg: float = 2.0, grid_steps: int = 5, n_starts: int = 3,
                       caps: Sequence[float] = (20.0, 8.0, 4.0),
-                      use_intensity: bool = True, n_bootstrap: int = 20, seed: int = 0,
+                      use_intensity: bool = True, orient: float | None = 0.3,
+                      across_weight: float = 0.0, trans_prior_m: float | None = 0.2,
+                      n_bootstrap: int = 10, n_restarts: int = 4,
+                      hold_unobserved: bool = True,
+                      restart_deg: float = 0.5, restart_m: float = 0.03, seed: int = 0,
                       min_frames: int = MIN_REFINE_FRAMES, max_points_per_frame: int = 6000,
                       poor_rot_deg: float = POOR_ROT_DEG, poor_trans_m: float = POOR_TRANS_M,
-                      trans_prior_m: float | None = 0.05,
                       edge_kwargs: dict | None = None, progress: bool = False
                       ) -> ExtrinsicsResult:
     """Refine ``T_cam_lidar`` without a target by aligning LiDAR discontinuities with image
-    edges over several frames (module doc for the cost).
+    edges over several frames (module doc for the cost and the uncertainty).
 
     Parameters
     ----------
@@ -372,10 +526,23 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
         Truncation (px) of the edge distance, coarse to fine.
     use_intensity : bool
         Add intensity discontinuities to the depth discontinuities.
+    orient : float or None
+        Orientation-aware matching: discontinuities found along a scan line are matched to the
+        image edges a row crosses (``|g_x| >= orient |g_y|``), those between scan lines to the
+        edges a column crosses. None: one field of all edges.
+    across_weight : float
+        Weight of the discontinuities between scan lines (0: not used; they are as coarse as
+        the line spacing).
+    trans_prior_m : float or None
+        Sigma (m) of a Gaussian prior holding the translation near the guess (None: none).
+        The uncertainty solves never use it.
     n_bootstrap : int
-        Bootstrap repetitions of the uncertainty (0: Gauss-Newton covariance only).
+        Tile-bootstrap repetitions of the uncertainty.
+    n_restarts : int
+        Solves restarted from the solution perturbed by ``restart_deg`` / ``restart_m`` in
+        random directions (their spread shows flat directions of the cost).
     seed : int
-        Seed of the point subsampling and the bootstrap.
+        Seed of the point subsampling, the restarts and the bootstrap.
     max_points_per_frame : int
         Edge points kept per frame (random subset) to bound the cost of one evaluation.
 
@@ -383,7 +550,10 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
     -------
     ExtrinsicsResult
         ``residual`` = RMS capped edge distance (px) at the finest level;
-        ``details["ms_per_frame"]``: wall time of the solve per frame (bootstrap excluded).
+        ``details``: ``ms_per_frame`` (wall time of the solve per frame, uncertainty
+        excluded), ``ms_edges_per_frame`` (of that, the edge extraction: Canny, distance field,
+        LiDAR discontinuities), ``ms_uncertainty``, the covariance parts
+        ``cov_bootstrap``, ``cov_jackknife``, ``cov_restarts``, and point counts.
 
     Raises
     ------
@@ -399,9 +569,11 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
     names = list(frame_names) if frame_names is not None else [str(i) for i in range(len(frames))]
     rng = np.random.default_rng(seed)
     t_start = time.perf_counter()
-    edges, fields = [], []
+    edges, fields, group_w, group_frame = [], [], [], []
     n_depth = n_int = 0
-    for name, (image, cloud) in zip(names, frames, strict=False):
+    ekw = dict(edge_kwargs or {})
+    ekw.setdefault("across", across_weight > 0)
+    for fi, (name, (image, cloud)) in enumerate(zip(names, frames, strict=False)):
         img = np.asarray(image)
         if img.shape[:2] != (camera.height, camera.width):
             raise ShapeError(f"frame {name}: image is {img.shape[1]}x{img.shape[0]}, the camera "
@@ -409,7 +581,7 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
         pts = cloud.points if isinstance(cloud, Cloud) else np.asarray(cloud, dtype=np.float64)
         check_overlap(camera, T0, pts, name=f"frame {name}: cloud")
         cl = cloud if use_intensity else (cloud.points if isinstance(cloud, Cloud) else cloud)
-        e, kind = lidar_edge_points(cl, **(edge_kwargs or {}))
+        e, kind = lidar_edge_points(cl, **ekw)
         # keep edges that can land in the image (a generous margin for the guess being off)
         pc = e @ T0[:3, :3].T + T0[:3, 3]
         uv, ok = camera.project(pc)
@@ -420,67 +592,145 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
         if len(e) > max_points_per_frame:
             pick = rng.choice(len(e), max_points_per_frame, replace=False)
             e, kind = e[pick], kind[pick]
-        n_depth += int((kind == 0).sum())
+        n_depth += int((kind != 1).sum())
         n_int += int((kind == 1).sum())
-        edges.append(e)
-        fields.append(image_edge_distance(img))
+        if orient is None:
+            groups = [(e, image_edge_distance(img), 1.0)]
+        else:
+            groups = [(e[kind != 2], image_edge_distance(img, across_rows=orient), 1.0)]
+            if across_weight > 0:
+                groups.append((e[kind == 2], image_edge_distance(img, along_rows=orient),
+                               across_weight))
+        for ge, gf, gw in groups:
+            edges.append(ge)
+            fields.append(gf)
+            group_w.append(gw)
+            group_frame.append(fi)
+    t_edges = time.perf_counter() - t_start
     if sum(len(e) for e in edges) < 50:
         raise ExtrinsicsError(
             f"refine: only {sum(len(e) for e in edges)} LiDAR edge points fall in the images; "
             "need scenes with depth or intensity discontinuities")
     prob = _Problem(camera, T0, edges, fields, margin=2.0)
+    prob.group_w = group_w
     prob.trans_prior_m = trans_prior_m
-    prob.select_inside(np.zeros(6))
 
-    # coarse grid over the rotation (translation of a few cm moves far points much less)
-    g = np.radians(np.linspace(-grid_deg, grid_deg, grid_steps)) if grid_steps > 1 else [0.0]
-    W = np.array(np.meshgrid(g, g, g, indexing="ij")).reshape(3, -1).T
-    costs = np.array([np.mean(prob.residuals(np.r_[w, 0, 0, 0], caps[0]) ** 2) for w in W])
-    starts = W[np.argsort(costs)[:max(n_starts, 1)]]
-    best = None
-    for w in starts:
-        x0 = np.r_[w, 0.0, 0.0, 0.0]
+    def estimate(free: np.ndarray) -> np.ndarray:
+        """Grid over the rotation, continuous solves from the best cells, a final polish."""
         prob.select_inside(np.zeros(6))
-        x, cost = _solve(prob, x0, caps)
-        if best is None or cost < best[1]:
-            best = (x, cost)
-    x = best[0]
-    # final: re-select the points inside at the solution and polish at the finest level
-    prob.select_inside(x)
-    x, _ = _solve(prob, x, caps[-1:])
+        g = np.radians(np.linspace(-grid_deg, grid_deg, grid_steps)) if grid_steps > 1 else [0.]
+        W = np.array(np.meshgrid(g, g, g, indexing="ij")).reshape(3, -1).T
+        costs = np.array([np.mean(prob.residuals(np.r_[w, 0, 0, 0], caps[0]) ** 2) for w in W])
+        best = None
+        for w in tqdm(W[np.argsort(costs)[:max(n_starts, 1)]], desc="refine starts",
+                      disable=not progress, leave=False):
+            prob.select_inside(np.zeros(6))
+            x, cost = _solve(prob, np.r_[w, 0.0, 0.0, 0.0], caps, free=free)
+            if best is None or cost < best[1]:
+                best = (x, cost)
+        # re-select the points inside at the solution and polish at the finest level
+        prob.select_inside(best[0])
+        return _solve(prob, best[0], caps[-1:], free=free)[0]
+
+    def uncertainty(T: np.ndarray, free: np.ndarray, held_sigma: np.ndarray | None = None):
+        """Covariance about ``T`` from three spreads of solutions without the prior.
+
+        ``held_sigma``: the held axes are set off by that much in the restarts, so that the
+        free axes' spread includes what the held axes being unknown does to them.
+        """
+        prob2 = _Problem(camera, T, edges, fields, margin=2.0)
+        prob2.group_w = group_w
+        prob2.select_inside(np.zeros(6))
+        counts_sel = [int(sl.sum()) for sl in prob2.sel]
+        gid = np.repeat(np.arange(len(edges)), counts_sel)
+        fid = np.asarray(group_frame, dtype=np.int64)[gid] if len(gid) else gid
+        # (a) block bootstrap over 64-px image tiles of every frame (neighbouring edge points
+        # are not independent)
+        tiles = []
+        for gi, uv in enumerate(prob2.project(np.zeros(6))):
+            tiles.append(gi * 10 ** 6 + (uv[:, 1] // 64).astype(np.int64) * 1000
+                         + (uv[:, 0] // 64).astype(np.int64))
+        tiles = np.concatenate(tiles) if tiles else np.zeros(0, np.int64)
+        uniq, tile_idx = np.unique(tiles, return_inverse=True)
+        n_jack = len(frames) if len(frames) > 1 else 0
+        bar = tqdm(total=int(n_bootstrap) + n_jack + int(n_restarts),
+                   desc="refine uncertainty", disable=not progress, leave=False)
+        boot, jack, rest = [], [], []
+        for _ in range(int(n_bootstrap)):
+            counts = np.bincount(rng.integers(0, len(uniq), len(uniq)), minlength=len(uniq))
+            wts = np.sqrt(counts[tile_idx].astype(np.float64))
+            boot.append(_solve(prob2, np.zeros(6), caps[-1:], weights=wts, max_nfev=30,
+                               prior=False, free=free)[0])
+            bar.update()
+        # (b) jackknife over frames: scene-dependent errors (edges that do not match) differ
+        # from frame to frame
+        for f in range(n_jack):
+            wts = (fid != f).astype(np.float64)
+            jack.append(_solve(prob2, np.zeros(6), caps[-1:], weights=wts, max_nfev=30,
+                               prior=False, free=free)[0])
+            bar.update()
+        # (c) restarts from perturbed solutions: along a flat direction of the cost they do
+        # not come back
+        for _ in range(int(n_restarts)):
+            dw = rng.normal(size=3)
+            dt = rng.normal(size=3)
+            xs = np.r_[dw / np.linalg.norm(dw) * np.radians(restart_deg),
+                       dt / np.linalg.norm(dt) * restart_m] * free
+            if held_sigma is not None:
+                xs = xs + np.where(free, 0.0, rng.normal(size=6) * held_sigma)
+            rest.append(_solve(prob2, xs, caps[-2:], max_nfev=40, prior=False,
+                               free=free)[0] * free)
+            bar.update()
+        bar.close()
+        r_fin = prob2.residuals(np.zeros(6), caps[-1], prior=False)
+        parts = {"cov_bootstrap": _second_moment(boot) if boot else np.zeros((6, 6)),
+                 "cov_jackknife": (len(jack) - 1) * _second_moment(jack) if len(jack) > 1
+                 else np.zeros((6, 6)),
+                 "cov_restarts": _second_moment(rest) if rest else np.zeros((6, 6))}
+        cov = sum(parts.values())
+        if not (boot or jack or rest):
+            from .extrinsics import _numeric_jacobian, gauss_newton_covariance
+
+            J = _numeric_jacobian(lambda d: prob2.residuals(d, caps[-1], prior=False),
+                                  np.zeros(6), steps=(1e-4, 1e-4))
+            cov = gauss_newton_covariance(J[:, free], r_fin)
+            full = np.zeros((6, 6))
+            full[np.ix_(free, free)] = cov
+            cov = full
+        return cov, parts, r_fin
+
+    all_free = np.ones(6, bool)
+    x = estimate(all_free)
     T = perturb_transform(T0, x)
     t_solve = time.perf_counter() - t_start
-
-    # uncertainty: block bootstrap over 64-px image tiles of every frame, re-solved from T
-    prob2 = _Problem(camera, T, edges, fields, margin=2.0)
-    prob2.select_inside(np.zeros(6))
-    r_final = prob2.residuals(np.zeros(6), caps[-1])
-    tiles = []
-    for fi, uv in enumerate(prob2.project(np.zeros(6))):
-        tiles.append(fi * 10 ** 6 + (uv[:, 1] // 64).astype(np.int64) * 1000
-                     + (uv[:, 0] // 64).astype(np.int64))
-    tiles = np.concatenate(tiles) if tiles else np.zeros(0, np.int64)
-    uniq, tile_idx = np.unique(tiles, return_inverse=True)
-    samples = []
-    for _ in range(int(n_bootstrap)):
-        counts = np.bincount(rng.integers(0, len(uniq), len(uniq)), minlength=len(uniq))
-        wts = np.sqrt(counts[tile_idx].astype(np.float64))
-        xb, _ = _solve(prob2, np.zeros(6), caps[-1:], weights=wts, max_nfev=30)
-        samples.append(xb)
-    if len(samples) >= 2:
-        cov = np.cov(np.array(samples).T)
-    else:
-        from .extrinsics import _numeric_jacobian, gauss_newton_covariance
-
-        J = _numeric_jacobian(lambda d: prob2.residuals(d, caps[-1]), np.zeros(6),
-                              steps=(1e-4, 1e-4))
-        cov = gauss_newton_covariance(J, r_final)
+    t_unc = time.perf_counter()
+    t_again = 0.0
+    cov, parts, r_final = uncertainty(T, all_free)
+    held = np.zeros(6, bool)
+    if hold_unobserved:
+        held[3:] = np.sqrt(np.clip(np.diag(cov)[3:], 0, None)) > poor_trans_m
+    if held.any():
+        # translation axes the data do not constrain: keep the guess there (reported as
+        # poorly constrained with the spread of the free solve) and solve the others
+        t_again = time.perf_counter()
+        x = estimate(~held)
+        T = perturb_transform(T0, x)
+        t_again = time.perf_counter() - t_again
+        t_solve += t_again
+        cov_free, parts, r_final = uncertainty(T, ~held, np.sqrt(np.diag(cov)) * held)
+        cov_held = np.diag(np.where(held, np.diag(cov), 0.0))
+        cov = cov_free + cov_held
+    t_unc = time.perf_counter() - t_unc - t_again
+    start_cost = float(np.mean(_Problem(camera, T0, edges, fields, 2.0).residuals(
+        np.zeros(6), caps[-1], prior=False) ** 2))
     return ExtrinsicsResult(
         T_cam_lidar=T, residual=float(np.sqrt(np.mean(r_final ** 2))), residual_unit="px",
         covariance=cov, frames=names, method="refine", poor_rot_deg=poor_rot_deg,
         poor_trans_m=poor_trans_m,
-        details={"ms_per_frame": 1000.0 * t_solve / len(frames), "n_edge_points": n_depth + n_int,
-                 "n_depth_edges": n_depth, "n_intensity_edges": n_int,
-                 "n_used": int(len(r_final)), "start_cost": float(np.mean(
-                     _Problem(camera, T0, edges, fields, 2.0).residuals(np.zeros(6), caps[-1])
-                     ** 2)), "final_cost": float(np.mean(r_final ** 2))})
+        details={"ms_per_frame": 1000.0 * t_solve / len(frames),
+                 "ms_edges_per_frame": 1000.0 * t_edges / len(frames),
+                 "ms_uncertainty": 1000.0 * t_unc,
+                 "n_edge_points": n_depth + n_int, "n_depth_edges": n_depth,
+                 "n_intensity_edges": n_int, "n_used": int(len(r_final)),
+                 **parts, "held_axes": [a for a, h in zip(AXES, held, strict=True) if h],
+                 "start_cost": start_cost, "final_cost": float(np.mean(r_final ** 2))})
