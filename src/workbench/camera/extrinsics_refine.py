@@ -501,8 +501,8 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
                       use_intensity: bool = True, orient: float | None = 0.3,
                       across_weight: float = 0.0, trans_prior_m: float | None = 0.2,
                       n_bootstrap: int = 10, n_restarts: int = 4,
-                      hold_unobserved: bool = True,
-                      restart_deg: float = 0.5, restart_m: float = 0.03, seed: int = 0,
+                      hold_unobserved: bool = True, guess_sigma_m: float = 0.05,
+                      restart_deg: float = 0.5, restart_m: float = 0.05, seed: int = 0,
                       min_frames: int = MIN_REFINE_FRAMES, max_points_per_frame: int = 6000,
                       poor_rot_deg: float = POOR_ROT_DEG, poor_trans_m: float = POOR_TRANS_M,
                       edge_kwargs: dict | None = None, progress: bool = False
@@ -672,13 +672,13 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
         # (c) restarts from perturbed solutions: along a flat direction of the cost they do
         # not come back
         for _ in range(int(n_restarts)):
-            dw = rng.normal(size=3)
-            dt = rng.normal(size=3)
-            xs = np.r_[dw / np.linalg.norm(dw) * np.radians(restart_deg),
-                       dt / np.linalg.norm(dt) * restart_m] * free
+            # a corner of the box +-(restart_deg, restart_m): every axis is set off by the
+            # full amount (on a flat axis the spread is then the step, not a fraction of it)
+            xs = rng.choice([-1.0, 1.0], 6) * np.r_[[np.radians(restart_deg)] * 3,
+                                                     [restart_m] * 3] * free
             if held_sigma is not None:
                 xs = xs + np.where(free, 0.0, rng.normal(size=6) * held_sigma)
-            rest.append(_solve(prob2, xs, caps[-2:], max_nfev=40, prior=False,
+            rest.append(_solve(prob2, xs, caps, max_nfev=40, prior=False,
                                free=free)[0] * free)
             bar.update()
         bar.close()
@@ -708,7 +708,7 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
     cov, parts, r_final = uncertainty(T, all_free)
     held = np.zeros(6, bool)
     if hold_unobserved:
-        held[3:] = np.sqrt(np.clip(np.diag(cov)[3:], 0, None)) > poor_trans_m
+        held[3:] = np.sqrt(np.clip(np.diag(cov)[3:], 0, None)) > guess_sigma_m
     if held.any():
         # translation axes the data do not constrain: keep the guess there (reported as
         # poorly constrained with the spread of the free solve) and solve the others
@@ -717,7 +717,9 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
         T = perturb_transform(T0, x)
         t_again = time.perf_counter() - t_again
         t_solve += t_again
-        cov_free, parts, r_final = uncertainty(T, ~held, np.sqrt(np.diag(cov)) * held)
+        # the restarts set the held axes off by the guess's own uncertainty: what a guess
+        # that far off does to the free axes belongs to their uncertainty
+        cov_free, parts, r_final = uncertainty(T, ~held, guess_sigma_m * held)
         cov_held = np.diag(np.where(held, np.diag(cov), 0.0))
         cov = cov_free + cov_held
     t_unc = time.perf_counter() - t_unc - t_again
