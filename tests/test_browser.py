@@ -34,12 +34,13 @@ CHROMIUM = Path("/usr/bin/chromium")
 CHROMEDRIVER = Path("/usr/bin/chromedriver")
 JUPYTER = Path(sys.executable).parent / "jupyter"
 
-#: The notebooks opened in the browser (a missing one is skipped, saying so).
+#: The notebooks opened in the browser (every one must exist).
 NOTEBOOKS_IN_BROWSER = ["01_lidar_clustering.ipynb", "04_lidar_camera_extrinsics.ipynb"]
 
 #: Per notebook, the description (start) of the slider to move; default: the first slider
-#: of a ParamPanel, else the first slider of the page.
-SLIDER_TO_MOVE = {"01_lidar_clustering.ipynb": "step"}
+#: of a ParamPanel, else the first slider of the page. In 04 the first ExtrinsicsPanel's
+#: ``yaw`` offset: the overlay image and the edge alignment residual change.
+SLIDER_TO_MOVE = {"01_lidar_clustering.ipynb": "step", "04_lidar_camera_extrinsics.ipynb": "yaw"}
 
 RUN_TIMEOUT = 240  # seconds for "run all cells" of one notebook
 CHROME_FLAGS = [
@@ -288,8 +289,7 @@ def test_jupyterlab_config_has_no_build_check():
 @pytest.mark.parametrize("name", NOTEBOOKS_IN_BROWSER)
 def test_notebook_in_browser(name, lab, browser):
 
-    if not (NOTEBOOK_DIR / name).exists():
-        pytest.skip(f"notebooks/{name} does not exist yet")
+    assert (NOTEBOOK_DIR / name).exists(), f"notebooks/{name} is missing"
     base, token, _root, log_path = lab
     t0 = time.monotonic()
     try:
@@ -314,6 +314,9 @@ def _check_notebook(browser, base, token, name):
     # disabled keys are there, disabled (a panel with unused keys shows them greyed out)
     view_before = _wait(f"{name}: a view", lambda: browser.execute_script(_JS_VIEW), 30)
 
+    residual = lambda: browser.find_element(  # noqa: E731
+        By.CSS_SELECTOR, ".wb-extrinsics-metrics").text.split(" px")[0]
+    residual_before = residual() if name == "04_lidar_camera_extrinsics.ipynb" else None
     label, old, new = _move_slider(browser, name)
     view_after = _wait(f"{name}: the view to change after moving {label!r} {old} -> {new}",
                        lambda: (v := browser.execute_script(_JS_VIEW)) != view_before and v,
@@ -342,6 +345,13 @@ def _check_notebook(browser, base, token, name):
         slider = next(s for s in browser.find_elements(By.CSS_SELECTOR, ".widget-slider")
                       if s.text.startswith("step"))
         browser.execute_script("arguments[0].scrollIntoView({block: 'center'});", slider)
+    if name == "04_lidar_camera_extrinsics.ipynb":
+        # the first ExtrinsicsPanel redrew its overlay and its residual changed
+        imgs = lambda v: [x for x in v if x.startswith("img:")]  # noqa: E731
+        _wait("the overlay to be redrawn", lambda: imgs(browser.execute_script(_JS_VIEW))
+              != imgs(view_before), 60)
+        _wait(f"the residual to change from {residual_before!r}",
+              lambda: residual() != residual_before, 60)
     assert view_after
     assert not _dialogs(browser), f"dialog in {name}: {_dialogs(browser)}"
     assert "Error displaying widget" not in browser.page_source

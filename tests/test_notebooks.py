@@ -8,6 +8,17 @@ from nbclient import NotebookClient
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
 
+#: Per notebook, the files its export cell writes (relative to its working folder); a
+#: notebook not listed exports a params file.
+EXPORTS = {
+    "03_camera_intrinsics.ipynb": ["out/camera_info.yaml", "out/camera_opencv.yaml",
+                                   "out/tuned_params.yaml"],
+    "04_lidar_camera_extrinsics.ipynb": ["calibration/lidar_camera.yaml",
+                                         "calibration/lidar_camera_static_transform.txt",
+                                         "calibration/lidar_camera_joint.urdf"],
+}
+DEFAULT_EXPORTS = ["out/tuned_params.yaml"]
+
 
 def test_there_are_notebooks():
     assert NOTEBOOKS, "no notebooks found in notebooks/"
@@ -24,5 +35,6 @@ def test_notebook_runs(path, tmp_path):
     errors = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs
               if o.output_type == "error"]
     assert not errors
-    # the export cell wrote a params file into the notebook's working folder
-    assert (tmp_path / "out" / "tuned_params.yaml").exists()
+    # the export cell wrote its files into the notebook's working folder
+    missing = [f for f in EXPORTS.get(path.name, DEFAULT_EXPORTS) if not (tmp_path / f).is_file()]
+    assert not missing, f"{path.name} did not export {missing}"
