@@ -302,20 +302,46 @@ def test_lidar_edges_lie_on_rectangle_outlines(refine_frames):
     assert on_side.mean() > 0.95
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_refine_from_2_degrees_and_5_cm(refine_frames, seed):
-    cam, frames = refine_frames
+def _guess(seed: int, deg: float = 2.0, m: float = 0.05) -> np.ndarray:
+    """The truth set off by ``deg`` degrees and ``m`` metres in seeded random directions."""
     rng = np.random.default_rng(seed)
     w = rng.normal(size=3)
     t = rng.normal(size=3)
-    x0 = np.r_[w / np.linalg.norm(w) * np.radians(2.0), t / np.linalg.norm(t) * 0.05]
-    T0 = perturb_transform(_truth(), x0)
-    res = refine_extrinsics(frames, cam, T0, n_bootstrap=0, seed=seed, trans_prior_m=None)
-    rot, trans, _ = transform_error(res.T_cam_lidar, _truth())
-    # issue 5 asks for 2 cm; the edge cost reaches the rotation target but not that (see the
-    # report): the translation must at least not get worse than the guess
-    assert rot < 0.3 and trans < 0.05, (rot, trans)
-    assert res.details["ms_per_frame"] > 0 and res.method == "refine"
+    x0 = np.r_[w / np.linalg.norm(w) * np.radians(deg), t / np.linalg.norm(t) * m]
+    return perturb_transform(_truth(), x0)
+
+
+@pytest.fixture(scope="module")
+def refined(refine_frames):
+    """Refines of the generated frames from five seeded guesses 2 degrees and 5 cm off."""
+    cam, frames = refine_frames
+    return [refine_extrinsics(frames, cam, _guess(seed), seed=seed) for seed in range(5)]
+
+
+def test_refine_from_2_degrees_and_5_cm(refined):
+    for res in refined:
+        rot, trans, _ = transform_error(res.T_cam_lidar, _truth())
+        assert rot < 0.3 and trans < 0.02, (rot, trans)
+        assert res.details["ms_per_frame"] > 0 and res.method == "refine"
+        assert res.frames == ["0", "1", "2"]
+        assert res.details["final_cost"] < res.details["start_cost"]
+
+
+def test_refine_sigma_brackets_the_error(refined):
+    # the truth of a generated scene against the reported per-axis sigma (3 sigma)
+    for res in refined:
+        _bracketed(res, _truth())
+        assert res.details["held_axes"] == []  # every axis is observed by these scenes
+
+
+def test_refine_flags_an_axis_the_scene_does_not_constrain(refine_frames):
+    # depth edges only: the upright outlines of the rectangles say nothing about the height
+    # (camera y) of the LiDAR, and scan lines crossing them fix no vertical position
+    cam, frames = refine_frames
+    res = refine_extrinsics(frames, cam, _guess(0), use_intensity=False, seed=0)
+    assert "trans_y" in res.poorly_constrained
+    assert res.sigma_trans_m[1] > 0.03
+    _bracketed(res, _truth())
 
 
 def test_refine_errors(refine_frames):

@@ -26,21 +26,39 @@ def kitti_frames(shared_file):
     return root, _CACHE["frames"]
 
 
-def test_kitti_refine_recovers_rotation(kitti_frames):
+def _refined(frames, seed: int):
+    """Refine from a seeded guess 1-2 degrees and 3-5 cm off KITTI's own Tr_velo_to_cam."""
+    key = ("refined", seed)
+    if key not in _CACHE:
+        T_true = frames[0].T_cam_lidar
+        rng = np.random.default_rng(seed)
+        w = rng.normal(size=3)
+        t = rng.normal(size=3)
+        x0 = np.r_[w / np.linalg.norm(w) * np.radians(rng.uniform(1, 2)),
+                   t / np.linalg.norm(t) * rng.uniform(0.03, 0.05)]
+        T0 = perturb_transform(T_true, x0)
+        res = refine_extrinsics([(f.image, f.cloud) for f in frames], frames[0].camera, T0,
+                                seed=seed)
+        _CACHE[key] = (T0, res)
+    return _CACHE[key]
+
+
+@pytest.mark.parametrize("seed", [100, 101])
+def test_kitti_refine(kitti_frames, seed):
     _, frames = kitti_frames
     T_true = frames[0].T_cam_lidar
-    rng = np.random.default_rng(5)
-    w = rng.normal(size=3)
-    t = rng.normal(size=3)
-    x0 = np.r_[w / np.linalg.norm(w) * np.radians(1.5), t / np.linalg.norm(t) * 0.04]
-    T0 = perturb_transform(T_true, x0)
-    res = refine_extrinsics([(f.image, f.cloud) for f in frames], frames[0].camera, T0,
-                            n_bootstrap=0)
-    rot, trans, _ = transform_error(res.T_cam_lidar, T_true)
-    rot0, trans0, _ = transform_error(T0, T_true)
+    T0, res = _refined(frames, seed)
+    rot, trans, x = transform_error(res.T_cam_lidar, T_true)
+    rot0, _, _ = transform_error(T0, T_true)
     assert rot < 0.5 and rot < rot0 / 2, (rot0, rot)
-    # the translation is weakly observed by two highway frames: it must not get worse
-    assert trans < trans0 + 0.01, (trans0, trans)
+    # the reported uncertainty brackets the real error on every axis (3 sigma) ...
+    sig = np.concatenate([np.radians(res.sigma_rot_deg), res.sigma_trans_m])
+    assert np.all(np.abs(x) <= 3 * sig), (x, sig)
+    # ... and an axis off by more than the 3 cm target is named poorly constrained: two
+    # frames (one on a highway, with a scan that is not motion-compensated) do not fix the
+    # translation of the LiDAR to a few centimetres
+    for name, err in zip(("trans_x", "trans_y", "trans_z"), x[3:], strict=True):
+        assert abs(err) <= 0.03 or name in res.poorly_constrained, (name, err)
 
 
 def test_kitti_cli_reports_in_the_frame_of_tr_velo_to_cam(kitti_frames, capsys):
