@@ -212,7 +212,9 @@ def test_pose_from_offsets_static_transform_example():
 def test_refine_moves_the_sliders_and_draws_before_after(scene):
     frames, camera, T = scene
     p = ExtrinsicsPanel(frames, camera, _guess(T), truth=T, refine_kwargs={"n_bootstrap": 0})
-    res = p.refine()
+    p.refine_button.click()
+    res = p.result
+    assert res is not None and res.method == "refine"
     np.testing.assert_allclose(p.T, res.T_cam_lidar, atol=1e-9)
     np.testing.assert_allclose(p.before, _guess(T), atol=1e-12)
     assert p.current_result() is res and "refine" in p.uncertainty.value

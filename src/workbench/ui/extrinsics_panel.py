@@ -190,7 +190,7 @@ class ExtrinsicsPanel:
         Default folder of :meth:`export`; ``name``, ``parent``, ``child`` as in
         :func:`~workbench.io.extrinsics.export_extrinsics`.
     refine_kwargs : dict, optional
-        Passed to :func:`refine_extrinsics` (default ``n_bootstrap=10``).
+        Passed to :func:`refine_extrinsics` (default ``n_bootstrap=10, progress=True``).
 
     Attributes
     ----------
@@ -231,7 +231,7 @@ class ExtrinsicsPanel:
         self.before: np.ndarray | None = None
         self.max_depth = float(max_depth)
         self.export_name, self.parent, self.child = name, parent, child
-        self.refine_kwargs = {"n_bootstrap": 10, **(refine_kwargs or {})}
+        self.refine_kwargs = {"n_bootstrap": 10, "progress": True, **(refine_kwargs or {})}
         self.align = EdgeAlignment.from_frames(self.frames, camera)
         self.residual, self.n_edges = edge_alignment_cost(self.align, self.T_start)
         self.start_residual = self.residual
@@ -259,9 +259,10 @@ class ExtrinsicsPanel:
         self.export_button.on_click(lambda _: self._on_export())
         self.widget = w.VBox([
             self.frame, self.view,
-            w.HBox([self.pose_panel.widget,
+            w.HBox([w.Box([self.pose_panel.widget], layout=w.Layout(min_width="470px")),
                     w.VBox([self.metrics, self.uncertainty, self.status,
-                            w.HBox([self.refine_button, self.reset_button])])]),
+                            w.HBox([self.refine_button, self.reset_button])],
+                           layout=w.Layout(flex="1 1 auto", min_width="300px"))]),
             self.compare_view,
             w.HBox([self.export_dir, self.export_button]), self.export_status,
         ])
@@ -377,7 +378,9 @@ class ExtrinsicsPanel:
     def _on_refine(self) -> None:
         self.status.value = "<small>refining…</small>"
         try:
-            self.refine()
+            with self.compare_view:  # the progress bar shows where the before/after will
+                self.compare_view.clear_output()
+                self.refine()
         except WorkbenchError as exc:
             self.status.value = (f"<span style='color:{_RED}'>refine failed: "
                                  f"{html.escape(str(exc))}</span>")
