@@ -16,6 +16,7 @@ import yaml
 
 from workbench.camera import Board, ExtrinsicsError, calibrate_intrinsics
 from workbench.camera.extrinsics import perturb_transform, transform_error
+from workbench.errors import ParamsError
 from workbench.geometry import invert_transform, make_transform
 from workbench.io.calibration import read_camera_info
 from workbench.io.extrinsics import R_OPT_BODY, T_cam_lidar_from_static_transform
@@ -197,6 +198,14 @@ def test_the_residual_is_lowest_near_the_truth(panel, scene):
             x = np.zeros(6)
             x[axis] = sign * np.radians(2.0)
             assert edge_alignment_cost(panel.align, perturb_transform(T, x))[0] > at_truth
+
+
+def test_a_pose_beyond_the_sliders_is_refused(panel):
+    panel.set_pose(panel.T_start)
+    far = perturb_transform(panel.T_start, np.r_[0.0, 0.0, np.radians(10.0), 0, 0, 0])
+    with pytest.raises(ParamsError, match="roll"):  # about the optical axis: the body's roll
+        panel.set_pose(far)
+    assert panel.offsets == PoseOffsets()
 
 
 def test_pose_from_offsets_static_transform_example():

@@ -6,9 +6,12 @@ camera body frame's pose in the LiDAR frame, ROS body frames; see
 :class:`~workbench.ui.ParamPanel` of :class:`PoseOffsets`, so a value out of range is refused
 like any parameter. Each release redraws the LiDAR points coloured by depth over the image
 (:func:`workbench.viz.camera.depth_overlay_image`, vectorised) and the residual: the edge
-alignment cost of the targetless refine (:func:`edge_alignment_cost`: RMS distance, capped,
-from the projected LiDAR depth and intensity discontinuities to the nearest image edge) over
-every frame. The LiDAR edges and the images' edge distance fields are computed once.
+alignment cost of the targetless refine (:func:`edge_alignment_cost`: RMS distance, capped at
+the refine's finest 4 px, from the projected LiDAR depth and intensity discontinuities to the
+nearest image edge) over every frame, with the default edge detectors of
+:mod:`workbench.camera.extrinsics_refine` (the same measure as the refine's residual, not
+bit-identical to it: the refine selects and refines its edges further). The LiDAR edges and
+the images' edge distance fields are computed once.
 
 "refine from here" is one call to :func:`workbench.camera.refine_extrinsics` from the slider
 pose; its before/after, sigmas and poorly constrained axes are shown, and the export
@@ -282,8 +285,14 @@ class ExtrinsicsPanel:
         return pose_from_offsets(self.T_start, self.offsets)
 
     def set_pose(self, T_cam_lidar: np.ndarray) -> None:
-        """Move the sliders to a pose (clipped to their range: a pose farther than 0.3 m /
-        5 degrees from the start is refused with the reason)."""
+        """Move the sliders to a pose.
+
+        Raises
+        ------
+        ParamsError
+            For a pose beyond the sliders' range from the start (0.3 m, 5 degrees), naming
+            the axis.
+        """
         a = np.array(static_transform_args(check_transform(T_cam_lidar, "T_cam_lidar")))
         b = np.array(static_transform_args(self.T_start))
         d = a - b
