@@ -1,7 +1,11 @@
 """The bundled sample scenario: generated on first use, never downloaded.
 
-The sample rig is a Livox MID-70 in a generated room (``workbench.sim``); its
-deployed-layout params file ships with the package (``sample_params_path``).
+The sample rig is a Livox MID-70 and a 640x480 camera in a generated room
+(``workbench.sim``); its deployed-layout params file ships with the package
+(``sample_params_path``). The camera has the deployed ``projection_node`` K with a milder
+plumb_bob distortion than the deployed D (:func:`workbench.sim.default_camera`), mounted
+near the LiDAR (:func:`workbench.sim.camera_T_cam_lidar`); its images show the same
+instants as the clouds (equal stamps).
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ from .errors import WorkbenchError
 __all__ = ["SAMPLE_SCENARIO", "default_sample_dir", "ensure_sample", "sample_params_path"]
 
 #: How the sample scenario is generated (``workbench sim`` arguments).
-SAMPLE_SCENARIO = {"frames": 20, "seed": 7, "lidar": "mid70"}
+SAMPLE_SCENARIO = {"frames": 20, "seed": 7, "lidar": "mid70", "camera": "plumb_bob"}
 
 
 def default_sample_dir() -> Path:
@@ -47,9 +51,12 @@ def ensure_sample(path: str | Path | None = None, progress: bool = True) -> Path
         try:
             rec = Recording.open(out)
             meta = rec.meta
+            camera = meta.get("camera") if isinstance(meta.get("camera"), dict) else {}
             if (len(rec) == SAMPLE_SCENARIO["frames"]
                     and meta.get("seed") == SAMPLE_SCENARIO["seed"]
-                    and meta.get("lidar") == SAMPLE_SCENARIO["lidar"]):
+                    and meta.get("lidar") == SAMPLE_SCENARIO["lidar"]
+                    and camera.get("model") == SAMPLE_SCENARIO["camera"]
+                    and (out / "image").is_dir()):
                 return out
         except WorkbenchError:
             pass

@@ -1,13 +1,18 @@
-"""``workbench sim``: write a simulated recording with ground truth."""
+"""``workbench sim``: write a simulated recording with ground truth; ``workbench sim calib``:
+a simulated calibration session."""
 
 from __future__ import annotations
 
 import argparse
+import json
 
 import numpy as np
 
+from ..errors import WorkbenchError
 from ..io.recording import Recording
 from ..sim import LIDARS, Room, SceneConfig, simulate
+
+CAMERA_MODELS = ("plumb_bob", "equidistant")
 
 
 def register(subparsers) -> None:
@@ -18,7 +23,10 @@ def register(subparsers) -> None:
         description=(
             "Simulate a room with static crates and walking people seen by a LiDAR and write "
             "it in the deployed writer node's layout (pcl/pclNNNNNN.pcd, pcl/timestamps.csv) "
-            "with ground truth (ground_truth.json, gt/labelsNNNNNN.npy, scene.json)."
+            "with ground truth (ground_truth.json, gt/labelsNNNNNN.npy, scene.json). With "
+            "--camera, also image/frameNNNNNN.jpg of the same instants, camera_info.yaml and "
+            "the camera's ground truth. `workbench sim calib` writes a calibration session "
+            "instead (see `workbench sim calib --help`)."
         ),
     )
     p.add_argument("--frames", type=int, default=20, help="number of frames (default 20)")
@@ -35,14 +43,57 @@ def register(subparsers) -> None:
         "--no-ceiling", action="store_true",
         help="open the room at the top (rays leaving over the walls give no point)",
     )
-    p.add_argument("--out", required=True, help="output folder (created; must be empty)")
+    p.add_argument(
+        "--camera", nargs="?", const="plumb_bob", choices=CAMERA_MODELS, default=None,
+        help="add a 640x480 camera image per frame (image/, camera_info.yaml, 2D boxes and "
+             "instance masks in the ground truth); plumb_bob (default when given) or a "
+             "fisheye (equidistant)",
+    )
+    p.add_argument(
+        "--image-delay", type=float, default=0.0,
+        help="seconds from a cloud to its image (the image shows and is stamped with that "
+             "later instant; default 0: same instant, equal stamps)",
+    )
+    p.add_argument("--out", help="output folder (created; must be empty)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, sim_command=None)
+    sub = p.add_subparsers(dest="sim_command", metavar="{calib}", required=False)
+    c = sub.add_parser(
+        "calib",
+        help="simulate a calibration session (board images + LiDAR scans + truth)",
+        description=(
+            "Show a calibration board to the simulated camera + LiDAR rig at varied poses "
+            "(positions over the whole image, distances, tilts up to 45 degrees) and write "
+            "image/frameNNNNNN.jpg, pcl/pclNNNNNN.pcd (same stamps), camera_info.yaml (the "
+            "true camera) and calib_truth.json (true T_cam_lidar, per-view T_cam_board and "
+            "corner pixels)."
+        ),
+    )
+    c.add_argument("--board", required=True,
+                   help="chessboard:COLSxROWS (inner corners) or charuco:COLSxROWS:DICT (squares)")
+    c.add_argument("--square", type=float, required=True, help="square side in metres")
+    c.add_argument("--marker", type=float, default=None,
+                   help="ArUco marker side in metres (ChArUco)")
+    c.add_argument("--views", type=int, default=15, help="number of board poses (default 15)")
+    c.add_argument("--out", required=True, help="output folder (created; must be empty)")
+    c.add_argument("--camera-model", choices=CAMERA_MODELS, default="plumb_bob",
+                   help="true camera: the deployed K with a mild plumb_bob (default) or a fisheye")
+    c.add_argument("--seed", type=int, default=0, help="seed of poses and noise (default 0)")
+    c.add_argument("--lidar", choices=sorted(LIDARS), default="mid70",
+                   help="sensor (default mid70)")
+    c.add_argument("--scan-seconds", type=float, default=0.3,
+                   help="LiDAR integration time per view, seconds (rosette; default 0.3)")
+    c.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
+    c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.add_argument("--json", action="store_true", help="print a JSON summary")
+    c.set_defaults(func=run_calib)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``workbench sim`` and print a one-paragraph summary; return the exit code."""
+    if args.out is None:
+        raise WorkbenchError("--out is required (the output folder)")
     config = SceneConfig(
         room=Room(ceiling=not args.no_ceiling), n_boxes=args.boxes, n_persons=args.persons
     )
@@ -55,8 +106,39 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         config=config,
         overwrite=args.overwrite,
+        camera=args.camera,
+        image_delay=args.image_delay,
     )
     print(summary(Recording.open(out)))
+    return 0
+
+
+def run_calib(args: argparse.Namespace) -> int:
+    """Run ``workbench sim calib``; print a summary (or JSON); return the exit code."""
+    from ..camera.boards import Board
+    from ..sim import simulate_calibration_session
+    from ..sim.calib_session import CALIB_TRUTH
+
+    board = Board.parse(args.board, square=args.square, marker=args.marker)
+    out = simulate_calibration_session(
+        args.out, board, args.views, args.seed, camera_model=args.camera_model,
+        lidar=args.lidar, scan_seconds=args.scan_seconds, progress=not args.quiet,
+        overwrite=args.overwrite,
+    )
+    truth = json.loads((out / CALIB_TRUTH).read_text())
+    pts = [v["board_lidar_points"] for v in truth["views"]]
+    if args.json:
+        print(json.dumps({"out": str(out), "views": len(truth["views"]), "board": truth["board"],
+                          "camera_model": truth["camera_model"], "lidar": truth["lidar"],
+                          "board_lidar_points": pts}))
+    else:
+        print(
+            f"Wrote a calibration session of {len(pts)} views of {board.spec} "
+            f"({board.square} m squares) seen by a {truth['camera_model']} camera and a "
+            f"{truth['lidar']} to {out}: {min(pts)}-{max(pts)} LiDAR points on the board per "
+            f"view. Images in {out / 'image'}, scans in {out / 'pcl'}, the true camera in "
+            f"{out / 'camera_info.yaml'}, poses and corners in {out / CALIB_TRUTH}."
+        )
     return 0
 
 
@@ -77,4 +159,16 @@ def summary(rec: Recording) -> str:
         f"{visible:.1f} hit by at least one point per frame on average. Clouds in "
         f"{rec.root / 'pcl'}, boxes (sensor frame) in {rec.root / 'ground_truth.json'}, "
         f"per-point instance labels in {rec.root / 'gt'}."
+        + _camera_summary(rec)
+    )
+
+
+def _camera_summary(rec: Recording) -> str:
+    cam = rec.meta.get("camera")
+    if not isinstance(cam, dict):
+        return ""
+    return (
+        f" Camera ({cam.get('model', '?')}) images in {rec.root / 'image'}, the true camera in "
+        f"{rec.root / cam.get('camera_info', 'camera_info.yaml')}, T_cam_lidar and per-object "
+        f"2D boxes in ground_truth.json, instance masks in {rec.root / 'gt'}."
     )

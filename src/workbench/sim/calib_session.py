@@ -27,7 +27,7 @@ Layout of a session folder ``DIR`` (a recording in the writer node's layout)::
      "board": {"spec": "chessboard:9x6", "square": 0.025, "marker": null},
      "camera": <camera_info mapping of the true camera (CameraModel.to_dict)>,
      "camera_model": "plumb_bob", "T_cam_lidar": 4x4, "lidar": "mid70",
-     "seed": 0, "scan_seconds": 0.3,
+     "seed": 0, "scan_seconds": 0.3, "spread": 1.0,
      "views": [{"index": 0, "image": "image/frame000000.jpg", "cloud": "pcl/pcl000000.pcd",
                 "labels": "gt/labels000000.npy", "stamp": {"sec": 0, "nanosec": 0},
                 "T_cam_board": 4x4, "T_lidar_board": 4x4,
@@ -116,7 +116,7 @@ def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
 
 def _schedule(n: int, rng: np.random.Generator) -> list[tuple[float, float]]:
     """Relative positions (ax, ay) in [0, 1]^2 that cover the image: a grid cycled in random order."""
-    g = max(2, int(np.ceil(np.sqrt(n))))
+    g = max(3, int(np.ceil(np.sqrt(n))))
     grid = [(i / (g - 1), j / (g - 1)) for j in range(g) for i in range(g)]
     out: list[tuple[float, float]] = []
     while len(out) < n:
@@ -133,7 +133,8 @@ def sample_board_poses(
     *,
     margin_px: float = 20.0,
     max_tilt_deg: float = 45.0,
-    size_range: tuple[float, float] = (0.25, 0.65),
+    size_range: tuple[float, float] = (0.2, 0.7),
+    spread: float = 1.0,
     accept=None,
 ) -> list[np.ndarray]:
     """Board poses ``T_cam_board`` that cover the image, the sizes and the tilts.
@@ -146,20 +147,28 @@ def sample_board_poses(
         Number of poses.
     rng : numpy.random.Generator
     margin_px : float
-        Every corner at least this far inside the image.
+        Every corner at least this far inside the image (the printed pattern, plus a
+        quarter square of white, is inside it too).
     max_tilt_deg : float
-        Largest angle between the board's normal and the optical axis.
+        Largest angle between the board's normal and the line of sight to its centre
+        (the board turned away from facing the camera squarely), degrees.
     size_range : (float, float)
-        Range of the board's apparent size, ``sqrt(corner-quad area / image area)``
-        (camera_calibration's ``size`` measure), before the margins shrink it.
+        Range of the board's apparent size, about ``sqrt(corner-quad area / image area)``
+        (camera_calibration's ``size`` measure) for a board facing the camera; shrunk
+        where a board does not fit.
+    spread : float
+        Fraction of the image the board positions span, in (0, 1]: 1 reaches the image's
+        edges and corners, 0.5 keeps the boards in its middle (e.g. for extrinsics, so that
+        each board is inside a LiDAR's narrower field of view).
     accept : callable, optional
         ``accept(T_cam_board) -> bool``: more constraints (e.g. inside the room).
 
     Returns
     -------
     list of (4, 4) ndarray
-        In view order: positions cycle over a grid covering the image, sizes and tilts
-        are spread over their ranges in random order.
+        In view order: positions cycle over a grid covering the image (the smaller
+        boards nearer its edges), sizes and tilts are spread over their ranges, rolls
+        within 25 degrees of the board's long side along the image's.
 
     Raises
     ------
@@ -167,6 +176,10 @@ def sample_board_poses(
         When a pose meeting the constraints cannot be found (board too large for the image).
     """
     n = int(n)
+    if n < 1:
+        raise WorkbenchError(f"sample_board_poses: n must be >= 1, got {n}")
+    if not 0 < spread <= 1:
+        raise WorkbenchError(f"sample_board_poses: spread must be in (0, 1], got {spread}")
     W, H = camera.width, camera.height
     pts = board.object_points()
     x0, y0, x1, y1 = pts[:, 0].min(), pts[:, 1].min(), pts[:, 0].max(), pts[:, 1].max()
@@ -175,29 +188,35 @@ def sample_board_poses(
     q = board.square / 4  # the printed pattern plus a little white must be in the image
     outline = np.array([[ex[0] - q, ex[1] - q, 0], [ex[2] + q, ex[1] - q, 0],
                         [ex[2] + q, ex[3] + q, 0], [ex[0] - q, ex[3] + q, 0]], dtype=np.float64)
-    area = (x1 - x0) * (y1 - y0)
+    side = np.sqrt((x1 - x0) * (y1 - y0))
+    # a board taller than wide is turned a quarter turn in a landscape image (and back)
+    base_roll = np.pi / 2 if (y1 - y0 > x1 - x0) == (W > H) and (y1 - y0) != (x1 - x0) else 0.0
     f = np.sqrt(camera.fx * camera.fy)
+    # the smallest boards go to the image's edges and corners, the largest to its middle
+    # (a large board cannot move far), so that the position measures x and y span [0, 1]
     positions = _schedule(n, rng)
-    sizes = rng.permutation(np.linspace(size_range[0], size_range[1], n)) if n > 1 else [
-        float(np.mean(size_range))]
+    ecc = np.array([max(abs(a - 0.5), abs(b - 0.5)) + 0.1 * np.hypot(a - 0.5, b - 0.5)
+                    for a, b in positions])
+    sizes = np.empty(n)
+    sizes[np.argsort(-ecc, kind="stable")] = (
+        np.linspace(size_range[0], size_range[1], n) if n > 1 else [np.mean(size_range)])
     tilts = rng.permutation(np.linspace(0.15, 1.0, n)) * np.deg2rad(max_tilt_deg) if n > 1 else [
         0.5 * np.deg2rad(max_tilt_deg)]
     poses = []
     for k in range(n):
-        ax, ay = positions[k]
+        ax, ay = (0.5 + (c - 0.5) * spread for c in positions[k])
         size, tilt = float(sizes[k]), float(tilts[k])
         for _ in range(_MAX_TRIES):
             phi = rng.uniform(0, 2 * np.pi)
-            roll = rng.uniform(-np.deg2rad(25), np.deg2rad(25))
-            R = _rotation(np.array([0.0, 0.0, 1.0]), roll) @ _rotation(
-                np.array([np.cos(phi), np.sin(phi), 0.0]), tilt)
-            z = f * np.sqrt(area) / (size * np.sqrt(W * H))
-            T = _place(camera, R, centre_b, z, pts, outline, ax, ay, margin_px)
+            roll = base_roll + rng.uniform(-np.deg2rad(25), np.deg2rad(25))
+            R_board = _rotation(np.array([np.cos(phi), np.sin(phi), 0.0]), tilt) @ _rotation(
+                np.array([0.0, 0.0, 1.0]), roll)
+            dist = f * side / (size * np.sqrt(W * H))
+            T = _place(camera, R_board, centre_b, dist, pts, outline, ax, ay, margin_px)
             if T is not None and (accept is None or accept(T)):
                 poses.append(T)
                 break
-            size *= 0.97  # a smaller board fits more easily
-            tilt = tilt * 0.98
+            size *= 0.98  # a smaller board fits more easily
         else:
             raise WorkbenchError(
                 f"calibration session: could not place board {board.spec} (square "
@@ -206,38 +225,48 @@ def sample_board_poses(
     return poses
 
 
-def _place(camera, R, centre_b, z, pts, outline, ax, ay, margin):
-    """Move the board (orientation R, depth z) until its corner box sits at (ax, ay)."""
+def _align(d: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking the optical axis (0, 0, 1) onto the unit vector ``d``."""
+    z = np.array([0.0, 0.0, 1.0])
+    axis = np.cross(z, d)
+    sin = np.linalg.norm(axis)
+    if sin < 1e-12:
+        return np.eye(3)
+    return _rotation(axis / sin, float(np.arctan2(sin, d @ z)))
+
+
+def _place(camera, R_board, centre_b, dist, pts, outline, ax, ay, margin):
+    """Move the board until it sits at the relative image position ``(ax, ay)``.
+
+    The board faces the camera (its normal along the line of sight to its centre) turned
+    by ``R_board``, at ``dist`` metres along that line. ``(ax, ay) = (0, 0)`` puts the
+    board against the top-left of the image, ``(1, 1)`` against the bottom-right, the
+    printed outline at least 2 px and every corner at least ``margin`` px inside. Returns
+    ``T_cam_board`` or None when the board does not fit.
+    """
     W, H = camera.width, camera.height
+    edge = 2.0
     u, v = W / 2.0, H / 2.0
-    for _ in range(6):
+    for _ in range(12):
         ray = camera.unproject(np.array([[u, v]]))[0]
-        if ray[2] <= 0.05:
-            return None
-        t = ray * (z / ray[2]) - R @ centre_b
-        T = make_transform(R, t)
+        R = _align(ray) @ R_board
+        T = make_transform(R, ray * dist - R @ centre_b)
+        ouv, ovalid = camera.project(transform_points(T, outline))
         uv, valid = camera.project(transform_points(T, pts))
-        if not valid.all():
+        if not (ovalid.all() and valid.all()):
             return None
-        lo, hi = uv.min(axis=0), uv.max(axis=0)
-        bw, bh = hi - lo
-        if bw > W - 2 * margin or bh > H - 2 * margin:
+        lo = np.minimum(ouv.min(axis=0) - edge, uv.min(axis=0) - margin)
+        hi = np.maximum(ouv.max(axis=0) + edge, uv.max(axis=0) + margin)
+        span = hi - lo
+        if span[0] > W - 1 or span[1] > H - 1:
             return None
-        want = np.array([margin + ax * (W - 2 * margin - bw), margin + ay * (H - 2 * margin - bh)])
+        want = np.array([ax * (W - 1 - span[0]), ay * (H - 1 - span[1])])
         delta = want - lo
-        if np.abs(delta).max() < 0.5:
+        if np.abs(delta).max() < 0.25:
             break
-        u, v = u + delta[0], v + delta[1]
-        u, v = float(np.clip(u, 0, W - 1)), float(np.clip(v, 0, H - 1))
-    lo, hi = uv.min(axis=0), uv.max(axis=0)
-    if lo.min() < margin - 1 or hi[0] > W - 1 - margin + 1 or hi[1] > H - 1 - margin + 1:
-        return None
-    ouv, ovalid = camera.project(transform_points(T, outline))
-    if not ovalid.all() or ouv.min() < 0 or ouv[:, 0].max() > W - 1 or ouv[:, 1].max() > H - 1:
-        return None
-    # the camera must look at the printed face, not at a grazing angle
-    c = T[:3, 3] + R @ centre_b
-    if float(R[:, 2] @ c) / np.linalg.norm(c) < np.cos(np.deg2rad(65)):
+        u = float(np.clip(u + delta[0], 0, W - 1))
+        v = float(np.clip(v + delta[1], 0, H - 1))
+    if lo.min() < -0.5 or hi[0] > W - 0.5 or hi[1] > H - 0.5:
         return None
     return T
 
@@ -255,6 +284,7 @@ def simulate_calibration_session(
     scan_seconds: float = 0.3,
     margin_px: float = 20.0,
     max_tilt_deg: float = 45.0,
+    spread: float = 1.0,
     supersample: int = 3,
     noise_sigma: float = 1.5,
     blur_sigma: float = 0.8,
@@ -286,7 +316,7 @@ def simulate_calibration_session(
     scan_seconds : float
         Integration time of a rosette LiDAR's scan of each view (the board is held
         still); a spinning LiDAR gives one revolution.
-    margin_px, max_tilt_deg
+    margin_px, max_tilt_deg, spread
         See :func:`sample_board_poses`.
     supersample, noise_sigma, blur_sigma
         See :func:`~workbench.sim.camera.render_camera`.
@@ -326,7 +356,7 @@ def simulate_calibration_session(
 
     pose_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 3]))
     poses = sample_board_poses(cam, board, int(views), pose_rng, margin_px=margin_px,
-                               max_tilt_deg=max_tilt_deg, accept=inside_room)
+                               max_tilt_deg=max_tilt_deg, spread=spread, accept=inside_room)
     T_lidar_cam = invert_transform(T_cl)
     view_entries = []
     with RecordingWriter(out_dir, overwrite=overwrite) as writer:
@@ -370,6 +400,7 @@ def simulate_calibration_session(
             "lidar": sensor.name,
             "seed": int(seed),
             "scan_seconds": float(scan_seconds),
+            "spread": float(spread),
             "views": view_entries,
         }
         writer.write_json(CALIB_TRUTH, truth)

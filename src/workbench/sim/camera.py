@@ -281,22 +281,34 @@ def _camera_rays(camera: CameraModel, s: int) -> np.ndarray:
     """Unit rays (H * W * s * s, 3) float64 through every pixel's sub-samples.
 
     Ordered ``(row, col, sample)``: reshaping to ``(H, W, s * s)`` groups each pixel's
-    samples (:func:`subpixel_offsets`). Cached per camera (the undistortion is the
-    costly part).
+    samples (:func:`subpixel_offsets`). :meth:`CameraModel.unproject` is evaluated at every
+    pixel centre (and one pixel beyond the border); a sub-sample's ray is the second-order
+    Taylor expansion of the ray field around its pixel centre (central differences) and
+    normalised, within 1e-6 px of unprojecting it directly (about 5x faster). Cached per
+    camera.
     """
     key = _camera_key(camera, s)
     rays = _RAY_CACHE.get(key)
     if rays is None:
-        off = subpixel_offsets(s)
-        V, U = np.meshgrid(np.arange(camera.height, dtype=np.float64),
-                           np.arange(camera.width, dtype=np.float64), indexing="ij")
-        u = (U[:, :, None] + off[None, None, :, 0]).ravel()
-        v = (V[:, :, None] + off[None, None, :, 1]).ravel()
-        rays = camera.unproject(np.stack([u, v], axis=1))
+        H, W = camera.height, camera.width
+        V, U = np.meshgrid(np.arange(-1, H + 1, dtype=np.float64),
+                           np.arange(-1, W + 1, dtype=np.float64), indexing="ij")
+        R = camera.unproject(np.stack([U.ravel(), V.ravel()], axis=1)).reshape(H + 2, W + 2, 3)
         if camera.is_fisheye:  # rays past 90 degrees are clipped by the model: keep them forward
-            rays[:, 2] = np.maximum(rays[:, 2], 1e-6)
+            R[..., 2] = np.maximum(R[..., 2], 1e-6)
+        f0 = R[1:-1, 1:-1, None]
+        fx = (R[1:-1, 2:] - R[1:-1, :-2])[:, :, None] / 2
+        fy = (R[2:, 1:-1] - R[:-2, 1:-1])[:, :, None] / 2
+        fxx = (R[1:-1, 2:] - 2 * R[1:-1, 1:-1] + R[1:-1, :-2])[:, :, None]
+        fyy = (R[2:, 1:-1] - 2 * R[1:-1, 1:-1] + R[:-2, 1:-1])[:, :, None]
+        fxy = (R[2:, 2:] - R[2:, :-2] - R[:-2, 2:] + R[:-2, :-2])[:, :, None] / 4
+        off = subpixel_offsets(s)
+        dx, dy = off[None, None, :, 0, None], off[None, None, :, 1, None]
+        rays = f0 + fx * dx + fy * dy + (0.5 * fxx) * dx * dx + (0.5 * fyy) * dy * dy + fxy * dx * dy
+        rays = rays.reshape(-1, 3)
+        rays /= np.linalg.norm(rays, axis=1, keepdims=True)
         rays.setflags(write=False)
-        if len(_RAY_CACHE) >= 4:
+        if len(_RAY_CACHE) >= 2:
             _RAY_CACHE.pop(next(iter(_RAY_CACHE)))
         _RAY_CACHE[key] = rays
     return rays
@@ -355,41 +367,59 @@ def _ceiling_texture(q: np.ndarray) -> np.ndarray:
 
 
 def _bilinear(tex: np.ndarray, fi: np.ndarray, fj: np.ndarray) -> np.ndarray:
-    """Sample a (H, W) texture at fractional (row, col) indices, clamped at the border."""
+    """Sample a (H, W) float32 texture at fractional (row, col) indices, clamped at the border."""
     H, W = tex.shape
-    fi = np.clip(fi, 0.0, H - 1.0)
-    fj = np.clip(fj, 0.0, W - 1.0)
-    i0 = np.minimum(np.floor(fi).astype(np.int64), H - 2 if H > 1 else 0)
-    j0 = np.minimum(np.floor(fj).astype(np.int64), W - 2 if W > 1 else 0)
+    fi = np.clip(fi, 0.0, H - 1.0).astype(np.float32)
+    fj = np.clip(fj, 0.0, W - 1.0).astype(np.float32)
+    i0 = np.minimum(fi.astype(np.int64), max(H - 2, 0))
+    j0 = np.minimum(fj.astype(np.int64), max(W - 2, 0))
     di, dj = fi - i0, fj - j0
-    i1, j1 = np.minimum(i0 + 1, H - 1), np.minimum(j0 + 1, W - 1)
-    t = tex.astype(np.float64)
-    top = t[i0, j0] * (1 - dj) + t[i0, j1] * dj
-    bot = t[i1, j0] * (1 - dj) + t[i1, j1] * dj
-    return top * (1 - di) + bot * di
+    flat = tex.ravel()
+    k = i0 * W + j0
+    k01, k10 = k + min(1, W - 1), k + (W if H > 1 else 0)
+    top = flat[k] + (flat[k01] - flat[k]) * dj
+    bot = flat[k10] + (flat[k10 + (k01 - k)] - flat[k10]) * dj
+    return top + (bot - top) * di
 
 
 # -- rendering ---------------------------------------------------------------------------
 
+_FLOAT_TEXTURES: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _float_texture(tex: np.ndarray) -> np.ndarray:
+    """A board texture (uint8) as float32 in [0, 1] (cached by the texture's identity)."""
+    hit = _FLOAT_TEXTURES.get(id(tex))
+    if hit is None or hit[0] is not tex:
+        if len(_FLOAT_TEXTURES) >= 8:
+            _FLOAT_TEXTURES.pop(next(iter(_FLOAT_TEXTURES)))
+        hit = (tex, tex.astype(np.float32) / 255.0)
+        _FLOAT_TEXTURES[id(tex)] = hit
+    return hit[1]
+
+
 
 def _shade(p: np.ndarray, normals: np.ndarray, dirs: np.ndarray, origin: np.ndarray) -> np.ndarray:
-    """Ambient + Lambertian shading factor (M,) of hit points ``p`` lit from near the camera."""
-    nrm = normals.astype(np.float64)
+    """Ambient + Lambertian shading factor (M,) float32 of hit points ``p`` lit from near the camera."""
+    nrm = normals.astype(np.float32, copy=True)
     nrm *= -np.sign(np.einsum("ij,ij->i", nrm, dirs))[:, None]  # face the camera
-    to_light = origin + np.asarray(LIGHT_OFFSET) - p
+    to_light = (origin + np.asarray(LIGHT_OFFSET)).astype(np.float32) - p
     dist = np.sqrt(np.einsum("ij,ij->i", to_light, to_light))
     lam = np.clip(np.einsum("ij,ij->i", nrm, to_light) / np.maximum(dist, 1e-9), 0.0, 1.0)
     return (_AMBIENT + _DIFFUSE * lam / (1.0 + (dist / _FALLOFF_M) ** 2)).astype(np.float32)
 
 
+_ROOM_SURFACES = (("floor", _FLOOR_COLOR, _floor_texture),
+                  ("wall", _WALL_COLOR, _wall_texture),
+                  ("ceiling", _CEILING_COLOR, _ceiling_texture))
+
+
 def _room_colors(q: np.ndarray, kind_of: np.ndarray) -> np.ndarray:
-    """Albedo (M, 3) of room hit points ``q`` (room frame) by surface kind."""
+    """Albedo (M, 3) of room hit points ``q`` (room frame); ``kind_of`` indexes _ROOM_SURFACES."""
     out = np.empty((len(q), 3), dtype=np.float32)
-    for name, col, tex in (("floor", _FLOOR_COLOR, _floor_texture),
-                           ("wall", _WALL_COLOR, _wall_texture),
-                           ("ceiling", _CEILING_COLOR, _ceiling_texture)):
-        m = kind_of == name
-        if m.any():
+    for code, (_, col, tex) in enumerate(_ROOM_SURFACES):
+        m = np.flatnonzero(kind_of == code)
+        if len(m):
             out[m] = col * tex(q[m])[:, None]
     return out
 
@@ -398,9 +428,9 @@ def _room_colors(q: np.ndarray, kind_of: np.ndarray) -> np.ndarray:
 class _View:
     """What does not change between frames of a fixed camera in a fixed room (cached)."""
 
-    rays_cam: np.ndarray  # (N, 3) float64 optical frame
-    dirs: np.ndarray  # (N, 3) float64 lidar frame
-    origin: np.ndarray  # (3,) camera centre, lidar frame
+    z_cam: np.ndarray  # (N,) float32 z of each unit ray in the optical frame (for depth)
+    dirs: np.ndarray  # (N, 3) float32 unit rays, lidar frame
+    origin: np.ndarray  # (3,) float64 camera centre, lidar frame
     tensor: object  # open3d Tensor (N, 6) float32 of the rays
     room_rgb: np.ndarray  # (N, 3) float32 shaded colour of the empty room along each ray
 
@@ -419,12 +449,15 @@ def _view(scene: Scene, camera: CameraModel, T_cam_lidar: np.ndarray, s: int) ->
         return view
     rays_cam = _camera_rays(camera, s)
     T_lidar_cam = invert_transform(T_cam_lidar)
-    dirs = rays_cam @ T_lidar_cam[:3, :3].T
     origin = T_lidar_cam[:3, 3].copy()
-    rays = np.empty((len(dirs), 6), dtype=np.float32)
+    rays = np.empty((len(rays_cam), 6), dtype=np.float32)
     rays[:, :3] = origin
-    rays[:, 3:] = dirs
+    rays[:, 3:] = rays_cam @ T_lidar_cam[:3, :3].T
+    dirs = rays[:, 3:].copy()
+    dirs.setflags(write=False)
+    z_cam = rays_cam[:, 2].astype(np.float32)
     tensor = o3d.core.Tensor(rays)
+    del rays
     empty = Scene(room=room, mount=scene.mount)
     rc, _, _ = empty.raycasting_scene(0.0)
     ans = rc.cast_rays(tensor)
@@ -434,14 +467,16 @@ def _view(scene: Scene, camera: CameraModel, T_cam_lidar: np.ndarray, s: int) ->
     idx = np.flatnonzero(hit)
     room_rgb = np.empty((len(dirs), 3), dtype=np.float32)
     room_rgb[:] = _SKY_COLOR
-    p = origin + dirs[idx] * t_hit[idx, None].astype(np.float64)
+    p = origin + dirs[idx].astype(np.float64) * t_hit[idx, None].astype(np.float64)
     T_room_lidar = scene.mount.T_room_lidar
     q = p @ T_room_lidar[:3, :3].T + T_room_lidar[:3, 3]
-    kinds = np.array(empty.geometry_kinds())
+    p = p.astype(np.float32)
+    names = [name for name, _, _ in _ROOM_SURFACES]
+    codes = np.array([names.index(k) for k in empty.geometry_kinds()], dtype=np.int8)
     shade = _shade(p, ans["primitive_normals"].numpy()[idx], dirs[idx], origin)
-    room_rgb[idx] = _room_colors(q, kinds[gid[idx]]) * shade[:, None]
+    room_rgb[idx] = _room_colors(q, codes[gid[idx]]) * shade[:, None]
     room_rgb.setflags(write=False)
-    view = _View(rays_cam=rays_cam, dirs=dirs, origin=origin, tensor=tensor, room_rgb=room_rgb)
+    view = _View(z_cam=z_cam, dirs=dirs, origin=origin, tensor=tensor, room_rgb=room_rgb)
     if len(_VIEW_CACHE) >= 2:
         _VIEW_CACHE.pop(next(iter(_VIEW_CACHE)))
     _VIEW_CACHE[key] = view
@@ -532,37 +567,35 @@ def render_camera(
     if len(idx):
         g = gid[idx]
         d = dirs[idx]
-        p = origin + d * t_hit[idx, None].astype(np.float64)
-        base = np.empty((len(idx), 3), dtype=np.float32)
+        p = origin.astype(np.float32) + d * t_hit[idx, None]
+        table = np.zeros((n_room + n_obj + len(scene.boards), 3), dtype=np.float32)
         for k, obj in enumerate(scene.objects):
-            m = g == n_room + k
-            if m.any():
-                col = np.array(CLASS_COLORS.get(obj.label, _OTHER_COLOR), dtype=np.float32)
-                base[m] = col * np.float32(0.55 + 0.6 * obj.reflectivity)
-        prim = ans["primitive_ids"].numpy()[idx]
-        T_room_lidar = scene.mount.T_room_lidar
+            col = np.array(CLASS_COLORS.get(obj.label, _OTHER_COLOR), dtype=np.float32)
+            table[n_room + k] = col * np.float32(0.55 + 0.6 * obj.reflectivity)
+        table[n_room + n_obj:] = CLASS_COLORS["board"]
+        base = table[g]
+        if scene.boards:
+            prim = ans["primitive_ids"].numpy()[idx]
+            T_room_lidar = scene.mount.T_room_lidar
         for b, board in enumerate(scene.boards):
-            m = g == n_room + n_obj + b
-            if not m.any():
+            face = np.flatnonzero((g == n_room + n_obj + b) & (prim <= 1))
+            if not len(face):
                 continue
-            base[m] = CLASS_COLORS["board"]
-            face = np.flatnonzero(m & (prim <= 1))
-            if len(face):
-                T_board_lidar = invert_transform(board.T_room_board) @ T_room_lidar
-                # exact ray-plane intersection in float64 (z = 0 of the board frame)
-                o_b = T_board_lidar[:3, :3] @ origin + T_board_lidar[:3, 3]
-                d_b = d[face] @ T_board_lidar[:3, :3].T
-                dz = np.where(np.abs(d_b[:, 2]) > 1e-12, d_b[:, 2], 1e-12)
-                xy = o_b[:2] + d_b[:, :2] * (-o_b[2] / dz)[:, None]
-                tex, (ox, oy) = board.texture()
-                ppm = board.px_per_m
-                val = _bilinear(tex, (xy[:, 1] - oy) * ppm - 0.5, (xy[:, 0] - ox) * ppm - 0.5)
-                alb = _BOARD_BLACK + (_BOARD_WHITE - _BOARD_BLACK) * (val / 255.0)
-                base[face] = alb.astype(np.float32)[:, None]
+            T_board_lidar = invert_transform(board.T_room_board) @ T_room_lidar
+            # ray-plane intersection in float64 (z = 0 of the board frame)
+            o_b = T_board_lidar[:3, :3] @ origin + T_board_lidar[:3, 3]
+            d_b = d[face].astype(np.float64) @ T_board_lidar[:3, :3].T
+            dz = np.where(np.abs(d_b[:, 2]) > 1e-12, d_b[:, 2], 1e-12)
+            xy = o_b[:2] + d_b[:, :2] * (-o_b[2] / dz)[:, None]
+            tex, (ox, oy) = board.texture()
+            ppm = board.px_per_m
+            val = _bilinear(_float_texture(tex), (xy[:, 1] - oy) * ppm - 0.5,
+                            (xy[:, 0] - ox) * ppm - 0.5)
+            base[face] = (_BOARD_BLACK + (_BOARD_WHITE - _BOARD_BLACK) * val)[:, None]
         shade = _shade(p, ans["primitive_normals"].numpy()[idx], d, origin)
         color[idx] = base * shade[:, None]
 
-    img = color.reshape(H, W, s * s, 3).mean(axis=2, dtype=np.float64) * 255.0
+    img = color.reshape(H, W, s * s, 3).sum(axis=2).astype(np.float64) * (255.0 / (s * s))
     if blur_sigma > 0:
         import cv2
 
@@ -575,7 +608,7 @@ def render_camera(
     centre = np.arange(len(dirs)).reshape(H, W, s * s)[:, :, c]
     gc = gid[centre]
     inst = np.where(gc >= 0, instance[np.maximum(gc, 0)], -1).astype(np.int32)
-    depth = np.where(gc >= 0, t_hit[centre] * view.rays_cam[centre, 2], np.inf)
+    depth = np.where(gc >= 0, t_hit[centre] * view.z_cam[centre], np.inf)
     return CameraRender(image=image, instance=inst, depth=depth.astype(np.float32), t=float(t))
 
 
