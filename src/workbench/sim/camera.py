@@ -428,11 +428,12 @@ def _room_colors(q: np.ndarray, kind_of: np.ndarray) -> np.ndarray:
 class _View:
     """What does not change between frames of a fixed camera in a fixed room (cached)."""
 
-    z_cam: np.ndarray  # (N,) float32 z of each unit ray in the optical frame (for depth)
-    dirs: np.ndarray  # (N, 3) float32 unit rays, lidar frame
+    z_cam: np.ndarray  # (H*W,) float32 z of each pixel-centre ray in the optical frame
+    rays: np.ndarray  # (N, 6) float32 origin + unit direction (lidar frame) of every sub-sample
     origin: np.ndarray  # (3,) float64 camera centre, lidar frame
-    tensor: object  # open3d Tensor (N, 6) float32 of the rays
+    centre: object  # open3d Tensor (H*W, 6) of the pixel-centre rays
     room_rgb: np.ndarray  # (N, 3) float32 shaded colour of the empty room along each ray
+    room_image: np.ndarray  # (H, W, 3) float32 the empty room, averaged over each pixel
 
 
 _VIEW_CACHE: dict[tuple, _View] = {}
@@ -453,11 +454,12 @@ def _view(scene: Scene, camera: CameraModel, T_cam_lidar: np.ndarray, s: int) ->
     rays = np.empty((len(rays_cam), 6), dtype=np.float32)
     rays[:, :3] = origin
     rays[:, 3:] = rays_cam @ T_lidar_cam[:3, :3].T
-    dirs = rays[:, 3:].copy()
-    dirs.setflags(write=False)
-    z_cam = rays_cam[:, 2].astype(np.float32)
+    rays.setflags(write=False)
+    dirs = rays[:, 3:]
+    c = (s // 2) * s + s // 2  # the sample at the pixel centre
+    z_cam = np.ascontiguousarray(rays_cam[c :: s * s, 2], dtype=np.float32)
     tensor = o3d.core.Tensor(rays)
-    del rays
+    centre = o3d.core.Tensor(np.ascontiguousarray(rays[c :: s * s]))
     empty = Scene(room=room, mount=scene.mount)
     rc, _, _ = empty.raycasting_scene(0.0)
     ans = rc.cast_rays(tensor)
@@ -476,7 +478,10 @@ def _view(scene: Scene, camera: CameraModel, T_cam_lidar: np.ndarray, s: int) ->
     shade = _shade(p, ans["primitive_normals"].numpy()[idx], dirs[idx], origin)
     room_rgb[idx] = _room_colors(q, codes[gid[idx]]) * shade[:, None]
     room_rgb.setflags(write=False)
-    view = _View(z_cam=z_cam, dirs=dirs, origin=origin, tensor=tensor, room_rgb=room_rgb)
+    H, W = camera.height, camera.width
+    room_image = room_rgb.reshape(H, W, s * s, 3).sum(axis=2) * np.float32(1.0 / (s * s))
+    view = _View(z_cam=z_cam, rays=rays, origin=origin, centre=centre, room_rgb=room_rgb,
+                 room_image=room_image)
     if len(_VIEW_CACHE) >= 2:
         _VIEW_CACHE.pop(next(iter(_VIEW_CACHE)))
     _VIEW_CACHE[key] = view
@@ -528,8 +533,10 @@ def render_camera(
     Notes
     -----
     The rays of a camera and the shaded empty room along them are computed once and
-    cached (for two camera / mount / room combinations); a frame then costs one ray
-    cast plus the shading of the rays that hit objects and boards.
+    cached (for two camera / mount / room combinations). A frame then casts the ray
+    through each pixel centre, and all ``s * s`` sub-sample rays only of the pixels
+    within one pixel of an object or a board (elsewhere every sub-sample sees the empty
+    room, whose supersampled colour is cached).
 
     Examples
     --------
@@ -551,22 +558,37 @@ def render_camera(
     T_cam_lidar = check_transform(T_cam_lidar, "T_cam_lidar")
     H, W = camera.height, camera.width
     view = _view(scene, camera, T_cam_lidar, s)
-    dirs, origin = view.dirs, view.origin
+    origin = view.origin
+    invalid = o3d.t.geometry.RaycastingScene.INVALID_ID
 
     rc, instance, _ = scene.raycasting_scene(t)
     n_room = len(scene.geometry_kinds()) - len(scene.objects) - len(scene.boards)
     n_obj = len(scene.objects)
-    ans = rc.cast_rays(view.tensor)
-    t_hit = ans["t_hit"].numpy()
-    gid = ans["geometry_ids"].numpy().astype(np.int64)
-    hit = np.isfinite(t_hit) & (gid != o3d.t.geometry.RaycastingScene.INVALID_ID)
-    gid = np.where(hit, gid, -1)
+    # pass 1: the ray through each pixel centre (the ground truth of the pixel)
+    first = rc.cast_rays(view.centre)
+    t_c = first["t_hit"].numpy()
+    g_c = first["geometry_ids"].numpy().astype(np.int64)
+    g_c = np.where(np.isfinite(t_c) & (g_c != invalid), g_c, -1).reshape(H, W)
+    # pass 2: every sub-sample of the pixels within one pixel of an object or a board; the
+    # others see only the empty room, whose supersampled colour is cached
+    near = (g_c >= n_room).astype(np.uint8)
+    if s > 1 and near.any():
+        import cv2
 
-    color = view.room_rgb.copy()
-    idx = np.flatnonzero(gid >= n_room)  # rays that end on an object or a board
-    if len(idx):
+        near = cv2.dilate(near, np.ones((3, 3), np.uint8))
+    pix = np.flatnonzero(near.ravel())
+    img = view.room_image.copy().reshape(H * W, 3)
+    if len(pix):
+        sub = (pix[:, None] * (s * s) + np.arange(s * s)).ravel()
+        rays = view.rays[sub]
+        ans = rc.cast_rays(o3d.core.Tensor(rays))
+        t_hit = ans["t_hit"].numpy()
+        gid = ans["geometry_ids"].numpy().astype(np.int64)
+        gid = np.where(np.isfinite(t_hit) & (gid != invalid), gid, -1)
+        color = view.room_rgb[sub]
+        idx = np.flatnonzero(gid >= n_room)  # sub-samples that end on an object or a board
         g = gid[idx]
-        d = dirs[idx]
+        d = rays[idx, 3:]
         p = origin.astype(np.float32) + d * t_hit[idx, None]
         table = np.zeros((n_room + n_obj + len(scene.boards), 3), dtype=np.float32)
         for k, obj in enumerate(scene.objects):
@@ -594,8 +616,9 @@ def render_camera(
             base[face] = (_BOARD_BLACK + (_BOARD_WHITE - _BOARD_BLACK) * val)[:, None]
         shade = _shade(p, ans["primitive_normals"].numpy()[idx], d, origin)
         color[idx] = base * shade[:, None]
+        img[pix] = color.reshape(len(pix), s * s, 3).sum(axis=1) * np.float32(1.0 / (s * s))
 
-    img = color.reshape(H, W, s * s, 3).sum(axis=2).astype(np.float64) * (255.0 / (s * s))
+    img = img.reshape(H, W, 3).astype(np.float64) * 255.0
     if blur_sigma > 0:
         import cv2
 
@@ -604,11 +627,8 @@ def render_camera(
         img += rng.normal(0.0, noise_sigma, img.shape)
     image = np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
-    c = (s // 2) * s + s // 2  # the sample at the pixel centre
-    centre = np.arange(len(dirs)).reshape(H, W, s * s)[:, :, c]
-    gc = gid[centre]
-    inst = np.where(gc >= 0, instance[np.maximum(gc, 0)], -1).astype(np.int32)
-    depth = np.where(gc >= 0, t_hit[centre] * view.z_cam[centre], np.inf)
+    inst = np.where(g_c >= 0, instance[np.maximum(g_c, 0)], -1).astype(np.int32)
+    depth = np.where(g_c >= 0, t_c.reshape(H, W) * view.z_cam.reshape(H, W), np.inf)
     return CameraRender(image=image, instance=inst, depth=depth.astype(np.float32), t=float(t))
 
 
@@ -625,9 +645,12 @@ def time_render(
     -------
     dict
         ``{"render_s", "cast_s", "first_s", "rays", "size"}``: medians over ``repeats``
-        runs of the whole render and of Open3D's ``cast_rays`` alone on the same rays,
-        and the time of the first render (which fills the ray and room caches).
+        runs of the whole render and of Open3D's ``cast_rays`` alone on all the ``rays``
+        sub-samples (the reference: one cast of the full supersampled grid), and the time
+        of the first render (which fills the ray and room caches).
     """
+    import open3d as o3d
+
     T_cam_lidar = check_transform(T_cam_lidar, "T_cam_lidar")
     rng = np.random.default_rng(0)
     _RAY_CACHE.pop(_camera_key(camera, supersample), None)
@@ -636,6 +659,7 @@ def time_render(
     render_camera(scene, 0.0, camera, T_cam_lidar, rng, supersample=supersample)
     first = time.perf_counter() - t0
     view = _view(scene, camera, T_cam_lidar, supersample)
+    tensor = o3d.core.Tensor(view.rays)
     tr, tc = [], []
     for k in range(int(repeats)):
         t0 = time.perf_counter()
@@ -643,7 +667,7 @@ def time_render(
         tr.append(time.perf_counter() - t0)
         rc = scene.raycasting_scene(0.1 * k)[0]
         t0 = time.perf_counter()
-        rc.cast_rays(view.tensor)["t_hit"].numpy()
+        rc.cast_rays(tensor)["t_hit"].numpy()
         tc.append(time.perf_counter() - t0)
     return {"render_s": float(np.median(tr)), "cast_s": float(np.median(tc)), "first_s": first,
-            "rays": len(view.dirs), "size": [camera.width, camera.height]}
+            "rays": len(view.rays), "size": [camera.width, camera.height]}
