@@ -263,18 +263,6 @@ def test_render_errors_are_clear():
         default_camera("pinhole")
 
 
-def test_fisheye_recording(tmp_path):
-    rec = Recording.open(simulate(tmp_path / "fish", frames=1, seed=2, camera="equidistant",
-                                  progress=False))
-    doc = yaml.safe_load((rec.root / "camera_info.yaml").read_text())
-    assert doc["distortion_model"] == "equidistant" and len(doc["distortion_coefficients"]["data"]) == 4
-    # wider field of view: the fisheye sees more of the scene than the pinhole
-    png = _masks(rec, 0)
-    boxes = rec.gt_entry(0)["boxes_2d"]
-    assert sum(d["box"] is not None for d in boxes) >= len(boxes) - 2
-    assert png.any()
-
-
 @pytest.mark.parametrize("model", ["plumb_bob", "equidistant"])
 def test_each_sub_pixel_ray_projects_back_to_its_distorted_pixel(model):
     from workbench.sim.camera import _camera_rays, subpixel_offsets
@@ -293,3 +281,29 @@ def test_each_sub_pixel_ray_projects_back_to_its_distorted_pixel(model):
     else:
         uv = cv2.projectPoints(pts, np.zeros(3), np.zeros(3), K, D)[0]
     np.testing.assert_allclose(uv.reshape(-1, 2), np.c_[c + off[k, 0], r + off[k, 1]], atol=1e-5)
+
+
+def test_cli_sim_camera(tmp_path, capsys):
+    from workbench.cli import main
+
+    out = tmp_path / "rec"
+    assert main(["sim", "--frames", "1", "--seed", "3", "--camera", "--quiet", "--out", str(out)]) == 0
+    assert "Camera (plumb_bob) images" in capsys.readouterr().out
+    rec = Recording.open(out)
+    assert rec.n_images == 1 and rec.meta["camera"]["model"] == "plumb_bob"
+    assert (out / "gt" / "instances000000.png").is_file()
+    fish = tmp_path / "fish"
+    assert main(["sim", "--frames", "1", "--camera", "equidistant", "--image-delay", "0.02",
+                 "--quiet", "--out", str(fish)]) == 0
+    rec = Recording.open(fish)
+    assert rec.meta["camera"]["model"] == "equidistant"
+    assert rec.image_stamp(0) == pytest.approx(0.02)
+    doc = yaml.safe_load((fish / "camera_info.yaml").read_text())
+    assert doc["distortion_model"] == "equidistant"
+    assert len(doc["distortion_coefficients"]["data"]) == 4
+    boxes = rec.gt_entry(0)["boxes_2d"]  # the wide fisheye sees (nearly) every object
+    assert sum(d["box"] is not None for d in boxes) >= len(boxes) - 2
+    capsys.readouterr()
+    assert main(["sim", "--frames", "1", "--camera", "--image-delay", "0.5", "--quiet",
+                 "--out", str(tmp_path / "late")]) == 2  # beyond the 0.1 s frame period
+    assert "image_delay" in capsys.readouterr().err and not (tmp_path / "late").exists()
