@@ -330,7 +330,11 @@ def calibrate_extrinsics_points(uv: np.ndarray, points_lidar: np.ndarray, camera
         sol = least_squares(resid, x, args=(inliers,), method="lm", x_scale=1.0)
         x = sol.x
         err = np.linalg.norm(resid(x, np.ones(n, bool)).reshape(-1, 2), axis=1)
-        new = err < ransac_px
+        # inliers within the RANSAC threshold or 3.5 sigma of the pixel noise, whichever is
+        # larger: a threshold inside the noise cuts its tails and the covariance shrinks with
+        # them (sigma from the median 2D error, Rayleigh: median = 1.177 sigma)
+        sig_px = float(np.median(err[inliers])) / 1.177
+        new = err < max(ransac_px, 3.5 * sig_px)
         if new.sum() < MIN_POINT_PAIRS or np.array_equal(new, inliers):
             break
         inliers = new

@@ -178,7 +178,7 @@ def _across_line_edges(p, r, lines, az, keep, step, depth_jump, depth_jump_rel, 
 def lidar_edge_points(cloud: Cloud | np.ndarray, *, depth_jump: float = 0.5,
                       depth_jump_rel: float = 0.1, intensity_jump: float | None = None,
                       max_range: float = 60.0, min_range: float = 1.0, across: bool = False,
-                      unbiased: bool = True) -> tuple[np.ndarray, np.ndarray]:
+                      unbiased: bool = True, intensity_factor: float = 4.0) -> tuple[np.ndarray, np.ndarray]:
     """Depth and intensity discontinuities of a scan.
 
     Along each scan line (:func:`scan_lines`), neighbouring points ``a, b`` (angular gap at
@@ -281,7 +281,7 @@ def lidar_edge_points(cloud: Cloud | np.ndarray, *, depth_jump: float = 0.5,
         flat = near & (np.abs(ra - rb) < 0.02 * rmin)
         thr = intensity_jump
         if thr is None:
-            thr = 4.0 * float(np.median(dI[flat])) if flat.any() else np.inf
+            thr = intensity_factor * float(np.median(dI[flat])) if flat.any() else np.inf
             thr = max(thr, 1e-6)
         i = np.flatnonzero(flat & (dI > thr))
         lo, hi = i - 1, i + 2
@@ -297,11 +297,44 @@ def lidar_edge_points(cloud: Cloud | np.ndarray, *, depth_jump: float = 0.5,
     return np.concatenate(out), np.concatenate(kinds)
 
 
+def _gradient(image: np.ndarray, blur: float, colour: bool = False
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Sobel derivatives (int16) of a grey or BGR image after a Gaussian blur; with ``colour``,
+    per pixel those of the BGR channel with the strongest gradient."""
+    img = np.asarray(image)
+    if img.ndim == 3 and img.shape[2] == 3 and not colour:
+        img = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2GRAY)
+    if img.ndim == 2:
+        img = img[:, :, None]
+    if img.ndim != 3 or img.shape[2] not in (1, 3):
+        raise ShapeError(f"image: expected (H, W) or (H, W, 3), got {np.asarray(image).shape}")
+    if img.dtype != np.uint8:
+        img = cv2.normalize(img.astype(np.float32), None, 0, 255, cv2.NORM_MINMAX).astype(
+            np.uint8)
+    img = np.ascontiguousarray(img)
+    if blur > 0:
+        img = cv2.GaussianBlur(img, (0, 0), blur)
+        if img.ndim == 2:
+            img = img[:, :, None]
+    gx = np.stack([cv2.Sobel(img[:, :, c], cv2.CV_16S, 1, 0) for c in range(img.shape[2])], -1)
+    gy = np.stack([cv2.Sobel(img[:, :, c], cv2.CV_16S, 0, 1) for c in range(img.shape[2])], -1)
+    if img.shape[2] == 1:
+        return gx[:, :, 0], gy[:, :, 0]
+    mag2 = gx.astype(np.int32) ** 2 + gy.astype(np.int32) ** 2
+    best = np.argmax(mag2, axis=2)[:, :, None]
+    return (np.take_along_axis(gx, best, 2)[:, :, 0], np.take_along_axis(gy, best, 2)[:, :, 0])
+
+
 def image_edge_distance(image: np.ndarray, *, blur: float = 1.0, low: float | None = None,
                         high: float | None = None, across_rows: float | None = None,
                         along_rows: float | None = None, min_length: int = 40,
-                        subpixel: bool = True) -> np.ndarray:
-    """Distance (px) from every pixel to the nearest Canny edge of an image.
+                        subpixel: bool = True, colour: bool = False) -> np.ndarray:
+    """Distance (px) from every pixel to the nearest image edge.
+
+    Edges: Canny on the Sobel gradient of the grey image (with ``colour``: per pixel of the
+    BGR channel with the strongest gradient) after a Gaussian blur, connected fragments shorter than ``min_length`` px
+    dropped (foliage, texture), optionally only the edges of one orientation. The distance is
+    to the subpixel edge line (:func:`_subpixel_distance`) unless ``subpixel`` is False.
 
     Parameters
     ----------
@@ -311,29 +344,32 @@ def image_edge_distance(image: np.ndarray, *, blur: float = 1.0, low: float | No
         Gaussian sigma (px) before Canny.
     low, high : float, optional
         Canny hysteresis thresholds; default from the median gradient magnitude.
+    across_rows : float, optional
+        Keep the edges a row crosses: ``|g_x| >= across_rows |g_y|``.
+    along_rows : float, optional
+        Keep the edges a column crosses: ``|g_y| >= along_rows |g_x|``.
+    min_length : int
+        Smallest extent (px) of a connected edge fragment that is kept.
+    subpixel : bool
+        Distance to the subpixel edge lines, else to the edge pixel centres
+        (``cv2.distanceTransform``).
+    colour : bool
+        Gradient of the strongest colour channel (found worse on KITTI: more texture edges).
 
     Returns
     -------
     (H, W) float32 ndarray
     """
-    img = np.asarray(image)
-    if img.ndim == 3:
-        img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-    if img.ndim != 2:
-        raise ShapeError(f"image: expected (H, W) or (H, W, 3), got {np.asarray(image).shape}")
-    if img.dtype != np.uint8:
-        img = cv2.normalize(img.astype(np.float32), None, 0, 255, cv2.NORM_MINMAX).astype(
-            np.uint8)
-    if blur > 0:
-        img = cv2.GaussianBlur(img, (0, 0), blur)
+    gx, gy = _gradient(image, blur, colour)
+    fx = gx.astype(np.float32)
+    fy = gy.astype(np.float32)
+    mag = np.hypot(fx, fy)
     if low is None or high is None:
-        gx = cv2.Sobel(img, cv2.CV_32F, 1, 0)
-        gy = cv2.Sobel(img, cv2.CV_32F, 0, 1)
-        mag = np.hypot(gx, gy)
         med = float(np.median(mag[mag > 0])) if (mag > 0).any() else 1.0
         low = min(1.0 * med, 40.0) if low is None else low
         high = min(3.0 * med, 100.0) if high is None else high
-    edges = cv2.Canny(img, low, high, L2gradient=True)
+    edges = cv2.Canny(np.ascontiguousarray(gx), np.ascontiguousarray(gy), low, high,
+                      L2gradient=True)
     if min_length > 0:
         # drop short edge fragments (foliage, texture): they pull points without meaning
         n, lab, stats, _ = cv2.connectedComponentsWithStats((edges > 0).astype(np.uint8), 8)
@@ -343,35 +379,27 @@ def image_edge_distance(image: np.ndarray, *, blur: float = 1.0, low: float | No
         edges = np.where(keep[lab], 255, 0).astype(np.uint8)
     if across_rows is not None:
         # keep edges a horizontal scan line crosses: |gx| >= across_rows * |gy|
-        gx = cv2.Sobel(img, cv2.CV_32F, 1, 0)
-        gy = cv2.Sobel(img, cv2.CV_32F, 0, 1)
-        edges = np.where(np.abs(gx) >= across_rows * np.abs(gy), edges, 0).astype(np.uint8)
+        edges = np.where(np.abs(fx) >= across_rows * np.abs(fy), edges, 0).astype(np.uint8)
     if along_rows is not None:
         # keep edges a vertical line crosses: |gy| >= along_rows * |gx|
-        gx = cv2.Sobel(img, cv2.CV_32F, 1, 0)
-        gy = cv2.Sobel(img, cv2.CV_32F, 0, 1)
-        edges = np.where(np.abs(gy) >= along_rows * np.abs(gx), edges, 0).astype(np.uint8)
+        edges = np.where(np.abs(fy) >= along_rows * np.abs(fx), edges, 0).astype(np.uint8)
     inv = np.where(edges > 0, 0, 255).astype(np.uint8)
     if not subpixel or not (edges > 0).any():
         return cv2.distanceTransform(inv, cv2.DIST_L2, 5)
-    return _subpixel_distance(img, edges > 0, inv)
+    return _subpixel_distance(fx, fy, mag, edges > 0, inv)
 
 
-def _subpixel_distance(img: np.ndarray, edge: np.ndarray, inv: np.ndarray) -> np.ndarray:
+def _subpixel_distance(gx: np.ndarray, gy: np.ndarray, mag: np.ndarray, edge: np.ndarray,
+                       inv: np.ndarray) -> np.ndarray:
     """Distance to the nearest edge at subpixel precision.
 
     Each edge pixel is moved along its gradient to the peak of the gradient magnitude (a
     parabola through three samples) and stands for a short line across the gradient; a pixel's
     distance is to the line of its nearest edge pixel (``cv2.distanceTransformWithLabels``),
-    growing as the Euclidean distance beyond one pixel along the line. Canny puts an edge on a
-    pixel centre, on one side of a step chosen by the tie rule of its non-maximum suppression;
-    objects brighter than their surroundings then shrink by half a pixel, which biases the
-    translation along the viewing axis by about a centimetre at these ranges.
+    growing as the Euclidean distance beyond one pixel along the line. (Canny puts an edge on
+    a pixel centre, on one side of a step chosen by the tie rule of its non-maximum
+    suppression.)
     """
-    f = img.astype(np.float32)
-    gx = cv2.Sobel(f, cv2.CV_32F, 1, 0)
-    gy = cv2.Sobel(f, cv2.CV_32F, 0, 1)
-    mag = np.hypot(gx, gy)
     ev, eu = np.nonzero(edge)  # row-major: the order of the labels
     m0 = mag[ev, eu]
     nx = gx[ev, eu] / np.maximum(m0, 1e-6)
@@ -387,7 +415,7 @@ def _subpixel_distance(img: np.ndarray, edge: np.ndarray, inv: np.ndarray) -> np
     _, lab = cv2.distanceTransformWithLabels(inv, cv2.DIST_L2, 5,
                                              labelType=cv2.DIST_LABEL_PIXEL)
     li = lab.astype(np.int64) - 1
-    h, w = img.shape
+    h, w = edge.shape
     V, U = np.mgrid[0:h, 0:w]
     dx = U - qx[li]
     dy = V - qy[li]

@@ -87,6 +87,29 @@ def _plane_frame(normal: np.ndarray) -> np.ndarray:
     return np.stack([u, np.cross(normal, u)], axis=1)
 
 
+def _widen_plane_inliers(pts: np.ndarray, inl: np.ndarray, distance: float,
+                         rounds: int = 3) -> np.ndarray:
+    """Inliers of a RANSAC plane re-taken at the scan's own noise.
+
+    A range noise comparable to ``distance`` (the MID-70's 2 cm against 3 cm) leaves a thin
+    slab of the board, often cut at a slant. The plane is refitted (least squares) to the
+    inliers, the noise measured as the robust spread of the distances of the points near it,
+    and the inliers re-taken within ``max(distance, 3 sigma)``, a few times.
+    """
+    for _ in range(rounds):
+        q = pts[inl]
+        c = q.mean(axis=0)
+        n = np.linalg.svd(q - c, full_matrices=False)[2][2]
+        d = (pts - c) @ n
+        near = np.abs(d) < 3 * distance
+        sigma = 1.4826 * float(np.median(np.abs(d[near]))) if near.any() else 0.0
+        new = np.abs(d) < max(distance, 3.0 * sigma)
+        if new.sum() < 10 or np.array_equal(new, inl):
+            break
+        inl = new
+    return inl
+
+
 def board_points_in_cloud(points: np.ndarray, board_size: tuple[float, float], *,
                           distance: float = 0.03, max_planes: int = 6,
                           region: tuple[np.ndarray, np.ndarray] | None = None,
@@ -120,6 +143,7 @@ def board_points_in_cloud(points: np.ndarray, board_size: tuple[float, float], *
         plane, inl = segment_plane(pts[idx], distance, 200, seed=seed)
         if not np.all(np.isfinite(plane)) or inl.sum() < 10:
             break
+        inl = _widen_plane_inliers(pts[idx], inl, distance)
         cand = idx[inl]
         parts = euclidean_clusters(pts[cand], min(0.15, max(4 * distance, 0.05)), min_size=10)
         for part in parts:
@@ -157,7 +181,7 @@ def calibrate_extrinsics_target(views: Sequence[tuple[np.ndarray, Cloud | np.nda
                                 min_normal_spread_deg: float = 5.0,
                                 poor_rot_deg: float = POOR_ROT_DEG,
                                 poor_trans_m: float = POOR_TRANS_M,
-                                max_points_per_pose: int = 400) -> ExtrinsicsResult:
+                                max_points_per_pose: int = 5000) -> ExtrinsicsResult:
     """``T_cam_lidar`` from a planar board seen by the camera and the LiDAR in several poses.
 
     Parameters

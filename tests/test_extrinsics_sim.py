@@ -1,0 +1,160 @@
+"""LiDAR-camera extrinsics on the scene generator's output (workbench.sim): a calibration
+session (`workbench sim calib`) for the target and points methods and a recording with a camera
+(`workbench sim --camera`) for the refine, through the Python API and the CLI.
+
+The truth is the generator's own (``calib_truth.json`` / the recording's ground truth): the
+T_cam_lidar it rendered and scanned with.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from workbench.camera import Board
+from workbench.camera.extrinsics import (
+    calibrate_extrinsics_points,
+    perturb_transform,
+    transform_error,
+)
+from workbench.camera.extrinsics_refine import refine_extrinsics
+from workbench.camera.extrinsics_target import calibrate_extrinsics_target
+from workbench.cli import main
+from workbench.io.calibration import read_camera_info
+from workbench.io.recording import Recording
+from workbench.sim import simulate, simulate_calibration_session
+
+BOARD = Board.parse("chessboard:7x5", square=0.1)
+
+
+def _bracketed(res, T_true, k: float = 3.0) -> None:
+    x = transform_error(res.T_cam_lidar, T_true)[2]
+    sig = np.concatenate([np.radians(res.sigma_rot_deg), res.sigma_trans_m])
+    assert np.all(np.abs(x) <= k * sig), (x, sig)
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory) -> Path:
+    """Five board poses seen by the camera and the MID-70 (its 2 cm range noise)."""
+    out = tmp_path_factory.mktemp("extr") / "session"
+    return simulate_calibration_session(out, BOARD, 5, seed=1, supersample=1, progress=False)
+
+
+@pytest.fixture(scope="module")
+def session_data(session):
+    truth = json.loads((session / "calib_truth.json").read_text())
+    rec = Recording.open(session)
+    cam = read_camera_info(session / "camera_info.yaml")
+    views = [(rec.image(i), rec.cloud(i)) for i in range(rec.n_images)]
+    return truth, cam, views
+
+
+def test_target_method_on_a_calibration_session(session_data):
+    truth, cam, views = session_data
+    T_true = np.array(truth["T_cam_lidar"])
+    res = calibrate_extrinsics_target(views, BOARD, cam)
+    rot, trans, _ = transform_error(res.T_cam_lidar, T_true)
+    assert rot < 0.2 and trans < 0.01, (rot, trans)
+    assert len(res.frames) == 5 and not res.details["skipped"]
+    _bracketed(res, T_true)
+
+
+def test_points_method_on_a_calibration_session(session_data):
+    # the pixels are the corners OpenCV finds in the images; the LiDAR points are the same
+    # corners where the generator put the board, picked with 5 mm of noise
+    truth, cam, views = session_data
+    T_true = np.array(truth["T_cam_lidar"])
+    rng = np.random.default_rng(0)
+    uv, xyz = [], []
+    for view, (img, _) in zip(truth["views"], views, strict=True):
+        det = BOARD.detect(img)
+        assert det is not None
+        obj = BOARD.object_points()[np.asarray(det.ids, dtype=np.int64)]
+        T_lb = np.array(view["T_lidar_board"])
+        uv.append(np.asarray(det.corners, dtype=np.float64).reshape(-1, 2))
+        xyz.append(obj @ T_lb[:3, :3].T + T_lb[:3, 3] + rng.normal(0, 0.005, obj.shape))
+    res = calibrate_extrinsics_points(np.concatenate(uv), np.concatenate(xyz), cam)
+    rot, trans, _ = transform_error(res.T_cam_lidar, T_true)
+    assert rot < 0.2 and trans < 0.01, (rot, trans)
+    _bracketed(res, T_true)
+
+
+def test_cli_target_on_the_session_folder(session, tmp_path, capsys):
+    T_true = np.array(json.loads((session / "calib_truth.json").read_text())["T_cam_lidar"])
+    rc = main(["calibrate", "extrinsics", "--method", "target", str(session), "--board",
+               BOARD.spec, "--square", "0.1", "--json", "--out", str(tmp_path / "calibration")])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    rot, trans, _ = transform_error(np.array(out["T_cam_lidar"]), T_true)
+    assert rot < 0.2 and trans < 0.01, (rot, trans)
+    assert len(out["frames"]) == 5 and len(out["sigma_rot_deg"]) == 3
+    assert (tmp_path / "calibration" / "lidar_camera.yaml").exists()
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory) -> Path:
+    """Three frames of the default room scene, a 64-beam spinning LiDAR and a camera."""
+    out = tmp_path_factory.mktemp("extr") / "rec"
+    return simulate(out, frames=3, seed=7, lidar="hdl64", camera="plumb_bob", supersample=1,
+                    progress=False)
+
+
+def _rec_truth(rec_dir: Path) -> np.ndarray:
+    return np.array(json.loads((rec_dir / "ground_truth.json").read_text())["camera"]
+                    ["T_cam_lidar"])
+
+
+def _guess(T_true: np.ndarray, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    w = rng.normal(size=3)
+    t = rng.normal(size=3)
+    return perturb_transform(T_true, np.r_[w / np.linalg.norm(w) * np.radians(2.0),
+                                           t / np.linalg.norm(t) * 0.05])
+
+
+@pytest.fixture(scope="module")
+def rec_refined(recording):
+    rec = Recording.open(recording)
+    cam = read_camera_info(rec.camera_path)
+    T_true = _rec_truth(recording)
+    frames = [(rec.image(ii), rec.cloud(ci)) for ci, ii, _ in rec.pair_frames().pairs]
+    assert len(frames) == 3
+    T0 = _guess(T_true, 0)
+    return T_true, T0, refine_extrinsics(frames, cam, T0, seed=0)
+
+
+def test_refine_on_a_recording_reports_what_it_cannot_fix(rec_refined):
+    # three frames of one room (only the people move): the crate outlines fix the rotation
+    # better than the guess, not the translation to 2 cm; the uncertainty says so
+    T_true, T0, res = rec_refined
+    rot, trans, x = transform_error(res.T_cam_lidar, T_true)
+    rot0, _, _ = transform_error(T0, T_true)
+    assert rot < rot0 / 2, (rot0, rot)
+    _bracketed(res, T_true)
+    for name, err in zip(("trans_x", "trans_y", "trans_z"), x[3:], strict=True):
+        assert abs(err) <= 0.02 or name in res.poorly_constrained, (name, err)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 5 target (0.3 deg, 2 cm) not met by the refine on "
+                                       "a generated room recording (see the refine's docstring)")
+def test_refine_on_a_recording_meets_the_target(rec_refined):
+    T_true, _, res = rec_refined
+    rot, trans, _ = transform_error(res.T_cam_lidar, T_true)
+    assert rot < 0.3 and trans < 0.02, (rot, trans)
+
+
+def test_cli_refine_on_the_recording_folder(recording, capsys):
+    T_true = _rec_truth(recording)
+    T0 = _guess(T_true, 1)
+    init = " ".join(f"{v:.12g}" for v in T0[:3].ravel())
+    rc = main(["calibrate", "extrinsics", "--method", "refine", str(recording), "--init", init,
+               "--json", "--no-export", "--bootstrap", "2"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    rot, trans, _ = transform_error(np.array(out["T_cam_lidar"]), T_true)
+    rot0, trans0, _ = transform_error(T0, T_true)
+    assert rot < rot0 / 2, (rot0, rot)
+    assert len(out["frames"]) == 3 and out["ms_per_frame"] > 0
