@@ -1,26 +1,64 @@
 """Targetless refinement of LiDAR-camera extrinsics: LiDAR discontinuities onto image edges.
 
-From a starting guess, the LiDAR's depth discontinuities (the near side of a range jump between
-neighbouring points of a scan line: object outlines) and intensity discontinuities (a reflectance
-step on one surface: lane markings, signs) are projected into each image and pulled onto the
-image's edges, as livox_camera_calib and direct_visual_lidar_calibration do:
+From a starting guess, the LiDAR's depth discontinuities (object outlines) and intensity
+discontinuities (a reflectance step on one surface: lane markings, signs) are projected into
+each image and pulled onto the image's edges, as livox_camera_calib and
+direct_visual_lidar_calibration do:
 
 .. math::
 
-    \\hat T = \\arg\\min_T \\sum_f \\sum_{p \\in E_f}
-    \\min\\big(D_f(\\pi(T p)),\\, c\\big)^2
+    \\hat T = \\arg\\min_T \\sum_f \\sum_{g} w_g \\sum_{p \\in E_{f,g}}
+    \\min\\big(D_{f,g}(\\pi(T p)),\\, c\\big)^2
+    \\; + \\; N \\frac{|\\delta t|^2}{\\sigma_t^2}
 
-where ``D_f`` is the distance transform of the Canny edges of image ``f`` (pixels to the nearest
-edge) and ``c`` the cap of the current level (coarse to fine: a point farther than ``c`` px from
-any edge stops pulling). A coarse grid over the rotation around the guess picks the starting
-points of the continuous solve (``scipy.optimize.least_squares``), so a guess a few degrees off
-does not end in the nearest wrong minimum. The uncertainty is a block bootstrap: the edge points
-are resampled by image tiles (neighbouring edge points are not independent) and the solve
-repeated from the solution.
+LiDAR side (:func:`lidar_edge_points`), along each scan line: a depth edge is a clean range
+jump (the near side flat over two points, the far side beyond it), placed at the near range
+on the ray half way to the far return (the near point alone lies up to one angular step
+inside the object); an intensity edge is the midpoint of a clean intensity step on a smooth
+surface. Optionally (``across_weight``) also depth edges between neighbouring scan lines (the
+tops and bottoms of objects), which are as coarse as the line spacing.
+
+Image side (:func:`image_edge_distance`): Canny on the grey image, fragments shorter than
+40 px dropped, and ``D`` the distance to the subpixel edge line (a Canny pixel moved to the
+gradient peak), so that no half-pixel offset of Canny's pixel grid biases the solution.
+Orientation-aware matching: the edges found along scan lines are matched to image edges a
+row crosses (``|g_x| >= 0.3 |g_y|``), those between lines to edges a column crosses.
+
+Solve: ``c`` the cap of the level (20, 8, 4 px, coarse to fine); a 5x5x5 grid over the
+rotation (+-2 degrees) picks 3 starts of ``scipy.optimize.least_squares``; a weak Gaussian
+prior on the translation change ``\\delta t`` (``trans_prior_m`` = 0.2 m; one sigma costs one
+pixel per point) keeps it from running off along a flat direction.
+
+Uncertainty (never with the prior): the sum of three second moments of solutions about the
+estimate: a block bootstrap over 64-px image tiles (neighbouring edge points are not
+independent), a jackknife over frames (a scene's edges that do not match differ from frame to
+frame), and restarts from the corners of a +-0.5 degree / 5 cm box (along a flat direction of
+the cost they do not come back, so the spread is the full step). An axis whose sigma exceeds
+0.5 degrees / 3 cm is named in ``poorly_constrained``. A translation axis whose sigma exceeds
+the guess's own (``guess_sigma_m``, 5 cm) is held at the guess (``details["held_axes"]``; the
+data say less about it than the guess does) and the free axes are solved again, their
+restarts setting the held axes off by ``guess_sigma_m`` so that their sigma includes what a
+guess that far off does to them.
+
+Measured (seeded guesses 2 degrees / 5 cm off for generated scenes, 1-2 degrees / 3-5 cm off
+KITTI's own ``Tr_velo_to_cam``; default options; see the report of issue 5):
+
+- generated rectangles-and-striped-floor scenes of the tests (32 rings, 3 frames; 3 scenes x
+  10 guesses): rotation error median 0.10-0.13 degrees, max 0.21; translation median
+  1.1-1.7 cm, max 3.0 cm (27/30 within 2 cm; the misses are the camera-y axis, then flagged);
+  real error within 3 sigma in 30/30.
+- KITTI 000001 + 000002 (10 guesses): rotation error median 0.20 degrees, max 0.29 (10/10
+  within 0.5); the translation is not observable from these two frames (from the truth the
+  free solve runs 10-30 cm off; one highway frame with a scan that is not motion-compensated):
+  it is held at the guess and flagged (error = the guess's, 3-5 cm); real error within
+  3 sigma in 10/10.
+- a generated room recording (``workbench sim --camera``, HDL-64, 3 frames of one room):
+  rotation 0.2-0.7 degrees, translation 3-5 cm, flagged; the 0.3 degree / 2 cm target is not
+  met there.
 
 Scan lines: a ``ring`` field when the cloud has one; else, for a cloud in scan order (KITTI's
 velodyne files), a new line starts where the azimuth wraps; else rings are the clusters of the
-elevation angle.
+elevation angle (a rosette scanner such as the MID-70 has no scan lines: use a spinning one).
 """
 
 from __future__ import annotations
@@ -178,15 +216,19 @@ def _across_line_edges(p, r, lines, az, keep, step, depth_jump, depth_jump_rel, 
 def lidar_edge_points(cloud: Cloud | np.ndarray, *, depth_jump: float = 0.5,
                       depth_jump_rel: float = 0.1, intensity_jump: float | None = None,
                       max_range: float = 60.0, min_range: float = 1.0, across: bool = False,
-                      unbiased: bool = True, intensity_factor: float = 4.0) -> tuple[np.ndarray, np.ndarray]:
+                      unbiased: bool = True, intensity_factor: float = 4.0
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """Depth and intensity discontinuities of a scan.
 
     Along each scan line (:func:`scan_lines`), neighbouring points ``a, b`` (angular gap at
     most three times the line's typical step) form a depth edge when their ranges differ by
-    more than ``max(depth_jump, depth_jump_rel * min(r_a, r_b))``; the nearer point is kept
-    (it lies on the occluding outline). They form an intensity edge when their ranges agree
-    within ``depth_jump_rel`` and their intensities differ by more than ``intensity_jump``; the
-    midpoint is kept.
+    more than ``max(depth_jump, depth_jump_rel * min(r_a, r_b))``, the near side is flat over
+    two points and the far side lies beyond; the edge is put at the near range on the ray half
+    way between the two (``unbiased``; else the near point itself, which lies inside the
+    occluding object by up to one angular step). They form an intensity edge when their ranges
+    agree within 2 % and their intensities differ by more than ``intensity_jump`` with each
+    side flat; the midpoint is kept. With ``across``, depth edges between neighbouring scan
+    lines too (:func:`_across_line_edges`).
 
     Parameters
     ----------
@@ -195,17 +237,25 @@ def lidar_edge_points(cloud: Cloud | np.ndarray, *, depth_jump: float = 0.5,
     depth_jump, depth_jump_rel : float
         Absolute (m) and relative range step of a depth edge.
     intensity_jump : float, optional
-        Intensity step of an intensity edge (same unit as the field); default: 3 times the
-        median absolute step between neighbours. Intensity edges need an ``intensity`` field.
+        Intensity step of an intensity edge (same unit as the field); default:
+        ``intensity_factor`` times the median absolute step between neighbours on smooth
+        surfaces. Intensity edges need an ``intensity`` field.
     max_range, min_range : float
         Points outside this range (m) are ignored.
+    across : bool
+        Add the depth edges between scan lines (kind 2).
+    unbiased : bool
+        Depth edges half way to the far return (see above).
+    intensity_factor : float
+        See ``intensity_jump`` (8 drops KITTI's lane markings and loses its rotation).
 
     Returns
     -------
     points : (M, 3) ndarray
         Edge points in the LiDAR frame.
     kind : (M,) int ndarray
-        0 for a depth edge, 1 for an intensity edge.
+        0 for a depth edge along a scan line, 1 for an intensity edge, 2 for a depth edge
+        between scan lines.
     """
     if isinstance(cloud, Cloud):
         pts = np.asarray(cloud.points, dtype=np.float64)
