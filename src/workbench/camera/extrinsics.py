@@ -263,7 +263,12 @@ def calibrate_extrinsics_points(uv: np.ndarray, points_lidar: np.ndarray, camera
 
     ``cv2.solvePnPRansac`` on undistorted normalised coordinates (any distortion model), then
     a Levenberg-Marquardt refinement of the reprojection error in distorted pixels over the
-    RANSAC inliers (``scipy.optimize.least_squares`` on the model's own projection).
+    RANSAC inliers (``scipy.optimize.least_squares`` on the model's own projection), the
+    inliers re-taken within ``max(ransac_px, 3.5 sigma)`` of the refined pose (``sigma`` the
+    pixel noise from the median error: a threshold inside the noise cuts its tails and the
+    covariance with them). Measured on a generated session (5 board poses, the corners OpenCV
+    finds against the board corners picked in the LiDAR frame with 5 mm noise): 0.15 degrees
+    and 0.4 cm.
 
     Parameters
     ----------

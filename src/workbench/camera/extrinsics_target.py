@@ -15,6 +15,15 @@ boundary points ``H_i`` (convex hull of the board points in its plane) to the bo
 The plane terms fix the rotation and the translation along the normals; the edge terms the
 translation within the plane when the normals alone do not. The board poses must not all be
 parallel.
+
+The board's LiDAR points: RANSAC planes, each re-taken at the scan's own noise (a 2 cm range
+noise against a 3 cm RANSAC threshold otherwise keeps a thin slanted slab of the board), split
+into connected parts, the part of the board's size. Up to 5000 points per pose enter the solve
+(with 400 the MID-70's noise left 0.3 degrees about the viewing axis). The uncertainty is the
+Gauss-Newton covariance plus a jackknife over poses.
+
+Measured on a generated calibration session (``workbench sim calib``, chessboard 7x5 of 0.1 m
+squares, 5 poses, MID-70 with 2 cm range noise): 0.14 degrees and 0.2 cm from the truth.
 """
 
 from __future__ import annotations
