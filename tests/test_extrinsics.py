@@ -99,11 +99,11 @@ _RAYS: dict = {}
 
 def _render_board(cam: CameraModel, board: Board, T_cam_board: np.ndarray, margin: float
                   ) -> np.ndarray:
-    """Image of the board (grey 90 background): each pixel is the mean of 3x3 rays meeting the
+    """Image of the board (grey 90 background): each pixel is the mean of 2x2 rays meeting the
     board plane (anti-aliased, so that corner detection is not biased by the rendering)."""
     ppm = 2000.0
     tex, (ox, oy) = board.render(ppm, margin=margin)
-    k = 3
+    k = 2
     key = (id(cam), k)
     if key not in _RAYS:  # the same rays for every pose
         off = (np.arange(k) + 0.5) / k - 0.5
