@@ -14,7 +14,7 @@ import numpy as np
 
 from .errors import ShapeError
 
-__all__ = ["Cloud", "Box3D", "check_points"]
+__all__ = ["Cloud", "Box3D", "Detections2D", "check_points"]
 
 
 def check_points(points: object, name: str = "points") -> np.ndarray:
@@ -181,4 +181,143 @@ class Box3D:
             score=d.get("score", 0.0),
             track_id=d.get("track_id", -1),
             frame=d.get("frame", "lidar"),
+        )
+
+
+def _as_1d(values: object, n: int, name: str, dtype: type) -> np.ndarray:
+    arr = np.asarray(values)
+    if arr.ndim != 1 or len(arr) != n:
+        raise ShapeError(f"Detections2D.{name}: expected shape ({n},), got {arr.shape}")
+    return arr.astype(dtype, copy=False)
+
+
+@dataclass(frozen=True, eq=False)
+class Detections2D:
+    """2D detections in one image, as arrays (one row per detection).
+
+    Parameters
+    ----------
+    xyxy : (N, 4) ndarray
+        Boxes ``x1, y1, x2, y2`` in continuous pixel coordinates of the original
+        image (float64; the pixel ``(u, v)`` covers ``[u, u+1) x [v, v+1)``),
+        ``x2 >= x1`` and ``y2 >= y1``.
+    scores : (N,) ndarray
+        Confidence in [0, 1] (float64).
+    class_ids : (N,) ndarray
+        Class index into ``names`` (int64).
+    names : tuple of str
+        Class names, id -> name (may be longer than the ids used).
+    masks : (N, H, W) bool ndarray or None
+        Instance masks at the original image size (segmentation models only).
+    source : str
+        Where the detections come from: the model file name, ``"simulated"``,
+        ``"hsv"``...
+    """
+
+    xyxy: np.ndarray
+    scores: np.ndarray
+    class_ids: np.ndarray
+    names: tuple[str, ...] = ()
+    masks: np.ndarray | None = None
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        xyxy = np.asarray(self.xyxy, dtype=np.float64)
+        if xyxy.size == 0 and xyxy.ndim <= 2:
+            xyxy = xyxy.reshape(0, 4)
+        if xyxy.ndim != 2 or xyxy.shape[1] != 4:
+            raise ShapeError(f"Detections2D.xyxy: expected shape (N, 4), got {xyxy.shape}")
+        n = len(xyxy)
+        if np.any(xyxy[:, 2] < xyxy[:, 0]) or np.any(xyxy[:, 3] < xyxy[:, 1]):
+            raise ShapeError("Detections2D.xyxy: expected x2 >= x1 and y2 >= y1 in every row")
+        object.__setattr__(self, "xyxy", xyxy)
+        object.__setattr__(self, "scores", _as_1d(self.scores, n, "scores", np.float64))
+        ids = np.asarray(self.class_ids)
+        if ids.size and not np.all(np.equal(np.mod(ids, 1), 0)):
+            raise ShapeError("Detections2D.class_ids: expected integer class ids")
+        object.__setattr__(self, "class_ids", _as_1d(ids, n, "class_ids", np.int64))
+        names = tuple(str(s) for s in self.names)
+        object.__setattr__(self, "names", names)
+        if n and names and (self.class_ids.min() < 0 or self.class_ids.max() >= len(names)):
+            raise ShapeError(
+                f"Detections2D.class_ids: ids must lie in [0, {len(names)}) for "
+                f"{len(names)} names, got {self.class_ids.min()}..{self.class_ids.max()}"
+            )
+        if self.masks is not None:
+            m = np.asarray(self.masks)
+            if m.ndim != 3 or len(m) != n:
+                raise ShapeError(f"Detections2D.masks: expected shape ({n}, H, W), got {m.shape}")
+            object.__setattr__(self, "masks", m.astype(bool, copy=False))
+        object.__setattr__(self, "source", str(self.source))
+
+    def __len__(self) -> int:
+        return len(self.xyxy)
+
+    @property
+    def labels(self) -> list[str]:
+        """Class name of every detection (``str(id)`` where ``names`` has none)."""
+        return [
+            self.names[i] if 0 <= i < len(self.names) else str(int(i)) for i in self.class_ids
+        ]
+
+    def select(self, mask_or_index: np.ndarray) -> Detections2D:
+        """Return the detections of the given boolean mask or index array."""
+        idx = np.asarray(mask_or_index)
+        if idx.dtype != bool:
+            idx = idx.astype(np.int64).reshape(-1)
+        return replace(
+            self,
+            xyxy=self.xyxy[idx],
+            scores=self.scores[idx],
+            class_ids=self.class_ids[idx],
+            masks=None if self.masks is None else self.masks[idx],
+        )
+
+    @classmethod
+    def empty(cls, names: tuple[str, ...] | list[str] = (), source: str = "") -> Detections2D:
+        """No detections."""
+        return cls(
+            xyxy=np.zeros((0, 4)),
+            scores=np.zeros(0),
+            class_ids=np.zeros(0, dtype=np.int64),
+            names=tuple(names),
+            source=source,
+        )
+
+    def to_dicts(self) -> list[dict]:
+        """JSON-ready ``[{"class", "score", "xyxy"}]``, one per detection."""
+        return [
+            {"class": lab, "score": float(s), "xyxy": [float(v) for v in box]}
+            for lab, s, box in zip(self.labels, self.scores, self.xyxy, strict=True)
+        ]
+
+    @classmethod
+    def concat(cls, parts: list[Detections2D]) -> Detections2D:
+        """Join detections of one image (same ``names``; masks kept when all have them)."""
+        parts = list(parts)
+        if not parts:
+            return cls.empty()
+        names = parts[0].names
+        for p in parts[1:]:
+            if p.names != names:
+                raise ShapeError(
+                    f"Detections2D.concat: names differ ({len(names)} vs {len(p.names)} classes)"
+                )
+        masks = None
+        if all(p.masks is not None for p in parts):
+            shapes = {p.masks.shape[1:] for p in parts}
+            if len(shapes) != 1:
+                raise ShapeError(f"Detections2D.concat: mask sizes differ: {sorted(shapes)}")
+            masks = np.concatenate([p.masks for p in parts])
+        sources = []
+        for p in parts:
+            if p.source not in sources:
+                sources.append(p.source)
+        return cls(
+            xyxy=np.concatenate([p.xyxy for p in parts]),
+            scores=np.concatenate([p.scores for p in parts]),
+            class_ids=np.concatenate([p.class_ids for p in parts]),
+            names=names,
+            masks=masks,
+            source="+".join(s for s in sources if s),
         )

@@ -1,0 +1,125 @@
+"""Box IoU and non-maximum suppression (vectorised numpy).
+
+Boxes are ``(N, 4)`` arrays ``x1, y1, x2, y2`` in continuous pixel
+coordinates (area ``(x2 - x1) * (y2 - y1)``, no ``+1``), as in
+``torchvision.ops.nms`` and the ultralytics / YOLOX post-processing.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import ShapeError
+
+__all__ = ["box_iou", "nms"]
+
+
+def _boxes(a: object, name: str) -> np.ndarray:
+    arr = np.asarray(a, dtype=np.float64)
+    if arr.size == 0:
+        return arr.reshape(0, 4)
+    if arr.ndim != 2 or arr.shape[1] != 4:
+        raise ShapeError(f"{name}: expected boxes of shape (N, 4), got {arr.shape}")
+    return arr
+
+
+def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Intersection over union of every box of ``a`` with every box of ``b``.
+
+    Parameters
+    ----------
+    a : (N, 4) array_like
+        Boxes ``x1, y1, x2, y2``.
+    b : (M, 4) array_like
+        Boxes ``x1, y1, x2, y2``.
+
+    Returns
+    -------
+    (N, M) ndarray
+        IoU in [0, 1]; 0 where both boxes have zero area.
+    """
+    a = _boxes(a, "box_iou a")
+    b = _boxes(b, "box_iou b")
+    lt = np.maximum(a[:, None, :2], b[None, :, :2])
+    rb = np.minimum(a[:, None, 2:], b[None, :, 2:])
+    wh = np.clip(rb - lt, 0.0, None)
+    inter = wh[..., 0] * wh[..., 1]
+    area_a = np.clip(a[:, 2] - a[:, 0], 0, None) * np.clip(a[:, 3] - a[:, 1], 0, None)
+    area_b = np.clip(b[:, 2] - b[:, 0], 0, None) * np.clip(b[:, 3] - b[:, 1], 0, None)
+    union = area_a[:, None] + area_b[None, :] - inter
+    with np.errstate(invalid="ignore", divide="ignore"):
+        iou = np.where(union > 0, inter / union, 0.0)
+    return iou
+
+
+def nms(
+    boxes: np.ndarray,
+    scores: np.ndarray,
+    iou: float = 0.45,
+    class_ids: np.ndarray | None = None,
+    max_det: int | None = None,
+) -> np.ndarray:
+    """Greedy non-maximum suppression.
+
+    A box is dropped when its IoU with a kept box of higher score is strictly
+    greater than ``iou`` (torchvision's rule). With ``class_ids`` the
+    suppression is class-wise (boxes of different classes never suppress each
+    other, done by offsetting each class's boxes as torchvision's
+    ``batched_nms`` does); without, it is class-agnostic.
+
+    Parameters
+    ----------
+    boxes : (N, 4) array_like
+        Boxes ``x1, y1, x2, y2``.
+    scores : (N,) array_like
+        Scores; ties keep the lower index first.
+    iou : float
+        IoU threshold.
+    class_ids : (N,) array_like of int, optional
+        Class of each box for class-wise suppression.
+    max_det : int, optional
+        Keep at most this many boxes.
+
+    Returns
+    -------
+    (K,) ndarray of int64
+        Indices of the kept boxes, by decreasing score.
+    """
+    b = _boxes(boxes, "nms boxes")
+    s = np.asarray(scores, dtype=np.float64).reshape(-1)
+    if len(s) != len(b):
+        raise ShapeError(f"nms scores: expected {len(b)} values, got {len(s)}")
+    if len(b) == 0:
+        return np.zeros(0, dtype=np.int64)
+    if class_ids is not None:
+        c = np.asarray(class_ids).reshape(-1)
+        if len(c) != len(b):
+            raise ShapeError(f"nms class_ids: expected {len(b)} values, got {len(c)}")
+        span = float(np.max(b) - np.min(b)) + 1.0
+        # Offsets are exact multiples of the span, so intersections across classes are empty.
+        b = b + (c.astype(np.float64) * span)[:, None]
+    order = np.argsort(-s, kind="stable")
+    b = b[order]
+    x1, y1, x2, y2 = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
+    area = np.clip(x2 - x1, 0, None) * np.clip(y2 - y1, 0, None)
+    n = len(b)
+    alive = np.ones(n, dtype=bool)
+    keep: list[int] = []
+    limit = n if max_det is None else int(max_det)
+    for i in range(n):
+        if not alive[i]:
+            continue
+        keep.append(i)
+        if len(keep) >= limit:
+            break
+        rest = np.nonzero(alive[i + 1 :])[0] + i + 1
+        if len(rest) == 0:
+            break
+        w = np.clip(np.minimum(x2[i], x2[rest]) - np.maximum(x1[i], x1[rest]), 0, None)
+        h = np.clip(np.minimum(y2[i], y2[rest]) - np.maximum(y1[i], y1[rest]), 0, None)
+        inter = w * h
+        union = area[i] + area[rest] - inter
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ov = np.where(union > 0, inter / union, 0.0)
+        alive[rest[ov > iou]] = False
+    return order[np.asarray(keep, dtype=np.int64)]
