@@ -9,11 +9,16 @@
 from ..types import Detections2D
 from .names import ClassNamesError, read_class_names
 from .nms import box_iou, nms
+from .simulated import DetectorNoise, SimulatedDetector, SimulatedFrame, simulate_detections
 
 __all__ = [
     "ClassNamesError",
     "Detections2D",
+    "DetectorNoise",
+    "SimulatedDetector",
+    "SimulatedFrame",
     "box_iou",
     "nms",
     "read_class_names",
+    "simulate_detections",
 ]
