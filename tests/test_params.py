@@ -397,11 +397,22 @@ def test_save_is_atomic(ref, tmp_path, monkeypatch):
 def test_schema_defaults_equal_the_deployed_file(ref_path):
     """Independent check: a plain YAML loader, not ParamsFile."""
     doc = YAML(typ="safe", pure=True).load(ref_path.read_text())
+
+    def flatten(d, prefix=""):  # nested blocks as ROS 2 names their keys: network.config
+        out = {}
+        for k, v in d.items():
+            out.update(flatten(v, f"{prefix}{k}.") if isinstance(v, dict) else {prefix + k: v})
+        return out
+
     for ns in NAMESPACES:
         for node, cls in NODE_SCHEMAS.items():
-            written = doc[ns][node]["ros__parameters"]
-            assert [s.name for s in specs(cls)] == list(written)
+            written = flatten(doc[ns][node]["ros__parameters"])
+            # optional keys: declared by the node, commented out in the deployed file
+            assert [s.name for s in specs(cls) if not s.optional] == list(written)
             for spec in specs(cls):
+                if spec.optional:
+                    assert spec.name not in written
+                    continue
                 value = written[spec.name]
                 if spec.type is float and isinstance(value, str):  # YAML 1.1 reads 2e8 so
                     value = float(value)
@@ -415,8 +426,10 @@ def test_specs_metadata():
         for spec in specs(cls):
             assert isinstance(spec, ParamSpec)
             assert spec.type in (bool, int, float, str, list)
-            if spec.type is list:  # K, D of projection_node: a fixed number of floats
-                assert spec.item_type is float and len(spec.default) == spec.length
+            if spec.type is list and spec.item_type is float:  # K, D: a fixed number
+                assert len(spec.default) == spec.length
+            elif spec.type is list:  # processed_classes: class names or "all"
+                assert spec.item_type is str and spec.scalar_choices == ("all",)
             assert spec.help and spec.help.endswith(".")
             if spec.type in (int, float) and spec.name not in ("filter_x_min",):
                 assert spec.unit

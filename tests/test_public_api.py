@@ -16,7 +16,8 @@ PUBLIC = {
                            "KittiError"],
     "workbench.params": ["PclPreprocessingParams", "ClusteringParams", "ParamSpec", "ParamsFile",
                          "NODE_SCHEMAS", "specs", "load_node_params", "ProjectionParams",
-                         "projection_params_from_camera", "camera_from_projection_params"],
+                         "projection_params_from_camera", "camera_from_projection_params",
+                         "DetectorV5Params", "DetectorParams"],
     "workbench.camera": ["CameraModel", "CalibrationFileError", "DISTORTION_MODELS",
                          "distort_normalized", "undistort_normalized"],
     "workbench.io.calibration": ["read_camera_info", "write_camera_info", "camera_info_dict",
@@ -66,4 +67,4 @@ def test_every_cli_command_is_registered():
     from workbench.cli import build_parser
 
     sub = next(a for a in build_parser()._actions if a.dest == "command")
-    assert set(sub.choices) == {"sim", "lidar", "params", "demo", "calibrate", "bench"}
+    assert set(sub.choices) == {"sim", "lidar", "params", "demo", "calibrate", "detect", "bench"}

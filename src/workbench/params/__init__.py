@@ -1,7 +1,8 @@
 """Deployed-node parameter schemas and the ROS 2 params YAML round trip.
 
 - :mod:`.schema`: one frozen dataclass per deployed node
-  (:class:`PclPreprocessingParams`, :class:`ClusteringParams`, :class:`ProjectionParams`),
+  (:class:`PclPreprocessingParams`, :class:`ClusteringParams`, :class:`ProjectionParams`,
+  :class:`DetectorV5Params`, :class:`DetectorParams`),
   its metadata as :class:`ParamSpec` records (:func:`specs`) and validation; the camera of
   ``projection_node`` to and from a :class:`~workbench.camera.CameraModel`.
 - :mod:`.rosyaml`: :class:`ParamsFile`, which reads a params file with ROS 2's
@@ -19,6 +20,8 @@ from .rosyaml import (
 from .schema import (
     NODE_SCHEMAS,
     ClusteringParams,
+    DetectorParams,
+    DetectorV5Params,
     Issue,
     NodeParams,
     ParamSpec,
@@ -35,6 +38,8 @@ from .schema import (
 __all__ = [
     "NODE_SCHEMAS",
     "ClusteringParams",
+    "DetectorParams",
+    "DetectorV5Params",
     "Issue",
     "NodeParams",
     "ParamSpec",

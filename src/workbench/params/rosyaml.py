@@ -822,7 +822,7 @@ class ParamsFile:
         if errors:
             raise ParamsError([str(p) for p in errors])
         values = self.flat(cls.node_name, ns)
-        return cls(**{s.name: values[s.name] for s in specs(cls) if s.name in values})
+        return cls(**{s.field: values[s.name] for s in specs(cls) if s.name in values})
 
     def diff(self, other: ParamsFile) -> list[tuple[str, Any, Any]]:
         """Parameters that differ from ``other``: ``(path, value here, value there)``.
@@ -909,11 +909,15 @@ class ParamsFile:
         valid = {}
         for spec in specs(cls):
             p = merged.get(spec.name)
-            if p is None:
+            if p is None and spec.required:
+                out.append((Problem(_path(ns, node, spec.name),
+                                    "missing key; the node has no default for it and does not "
+                                    "start", "error", line), (spec.name,)))
+            elif p is None and not spec.optional:
                 out.append((Problem(_path(ns, node, spec.name),
                                     "missing key; the node falls back to its built-in default",
                                     "warning", line), (spec.name,)))
-            elif check_value(spec, p.value, ros_file=True) is None:
+            elif p is not None and check_value(spec, p.value, ros_file=True) is None:
                 valid[spec.name] = p.value
         for issue in cls._cross_checks(valid):
             p = merged.get(issue.keys[0])
@@ -998,7 +1002,7 @@ class ParamsFile:
         for ns in targets:
             current = self.flat(node, ns)
             for spec in specs(cls):
-                value = getattr(params, spec.name)
+                value = getattr(params, spec.field)
                 if not _same(current.get(spec.name, spec.default), value):
                     items.append((ns, node, spec.name, value))
         return self._set_items(items)
@@ -1075,9 +1079,13 @@ class ParamsFile:
             msg = check_value(spec, value)
             if msg is not None:
                 raise ParamsError(f"{path}: {msg}")
-            if spec.type is list:  # a list key is written with its element type: [1.0, 0.0]
+            if spec.type is list and (isinstance(value, list | tuple)
+                                      or type(value).__name__ == "ndarray"):
+                # a list key is written with its element type: [1.0, 0.0]
                 items = value.tolist() if type(value).__name__ == "ndarray" else value
                 return [spec.item_type(v) for v in items]
+            if spec.type is list:  # a scalar in place of the list ("all")
+                return _normalise(value, path)
             return spec.type(value)
         new = _normalise(value, path)
         if old is None:
@@ -1104,6 +1112,18 @@ class ParamsFile:
 
     def _replace_spans(self, path: str, node: _Scalar | _Seq, value: Any) -> list:
         text = self._text
+        if isinstance(node, _Scalar) and isinstance(value, list):  # "all" -> ["person"]
+            if node.style in ("|", ">") or node.tag is not None:
+                raise ParamsError(f"{path}: cannot replace this scalar by a list in place "
+                                  f"(line {node.line})")
+            body = ", ".join(_format_scalar(v, node, flow=True) for v in value)
+            return [(node.start, node.end, f"[{body}]")]
+        if isinstance(node, _Seq) and not isinstance(value, list):  # ["person"] -> "all"
+            if not node.flow:
+                raise ParamsError(f"{path}: cannot replace a block list by a scalar in place "
+                                  f"(line {node.line})")
+            like = node.items[0] if node.items and isinstance(node.items[0], _Scalar) else None
+            return [(node.start, node.end, _format_scalar(value, like))]
         if isinstance(node, _Scalar):
             if node.style in ("|", ">"):
                 raise ParamsError(f"{path}: cannot edit a block scalar in place (line {node.line})")

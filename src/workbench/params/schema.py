@@ -28,7 +28,9 @@ import dataclasses
 import difflib
 import math
 import numbers
+import re
 import sys
+import types
 import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -41,6 +43,8 @@ if TYPE_CHECKING:
 
 __all__ = [
     "ClusteringParams",
+    "DetectorParams",
+    "DetectorV5Params",
     "Issue",
     "NODE_SCHEMAS",
     "NodeParams",
@@ -69,7 +73,8 @@ class ParamSpec:
     Parameters
     ----------
     name : str
-        The deployed key name.
+        The deployed key name; a key of a nested block is dotted as ROS 2 names it
+        (``detection.threshold`` for ``detection: {threshold: ...}``).
     type : type
         ``bool``, ``int``, ``float``, ``str``, or ``list`` for an array parameter (a tuple
         in the schema object, a flow list ``[1.0, 0.0]`` in the file; see ``item_type`` and
@@ -93,6 +98,18 @@ class ParamSpec:
         For a list: the type of its elements (``float``, ``int``, ``bool`` or ``str``).
     length : int, optional
         For a list: the number of elements it must have (None: any non-empty length).
+    field : str
+        The attribute of the schema object holding the value: ``name`` itself, or for a
+        dotted key the name with ``_`` for ``.`` (``detection_threshold``). Empty: ``name``.
+    optional : bool
+        The node declares the key but the deployed file leaves it out (commented out):
+        a file without it is not warned about.
+    required : bool
+        The node declares the key without a default and does not start without it: a
+        file without it is an error.
+    scalar_choices : tuple, optional
+        For a list: scalar values accepted in place of the list (``processed_classes``
+        takes ``"all"`` or a list of class names).
     """
 
     name: str
@@ -107,6 +124,14 @@ class ParamSpec:
     exclusive_min: bool = False
     item_type: type | None = None
     length: int | None = None
+    field: str = ""
+    optional: bool = False
+    required: bool = False
+    scalar_choices: tuple | None = None
+
+    def __post_init__(self) -> None:
+        if not self.field:
+            object.__setattr__(self, "field", self.name)
 
     def range_text(self) -> str:
         """The allowed range as text, e.g. ``"1..179 deg"`` or ``"> 0 m"`` (empty when unbounded)."""
@@ -152,11 +177,17 @@ def param(
     choices: tuple | None = None,
     step: float | None = None,
     length: int | None = None,
+    key: str | None = None,
+    optional: bool = False,
+    required: bool = False,
+    scalar_choices: tuple | None = None,
 ) -> Any:
     """A dataclass field carrying a parameter's metadata (see :class:`ParamSpec`).
 
     A list parameter is annotated ``tuple[float, ...]`` (its element type) and given a
-    tuple default and, when fixed, its ``length``.
+    tuple default and, when fixed, its ``length``; one that also takes a scalar
+    (``scalar_choices``) is annotated ``tuple[str, ...] | str``. ``key`` is the deployed
+    name when it is not the attribute's (a dotted key of a nested block).
     """
     meta = {
         "spec": {
@@ -168,7 +199,11 @@ def param(
             "choices": choices,
             "step": step,
             "length": length,
-        }
+            "optional": optional,
+            "required": required,
+            "scalar_choices": scalar_choices,
+        },
+        "key": key,
     }
     return field(default=default, metadata=meta)
 
@@ -202,6 +237,12 @@ def _check_list(spec: ParamSpec, value: object, ros_file: bool) -> str | None:
     """:func:`check_value` for a list parameter."""
     what = f"a list of {spec.length} {_plural(spec.item_type)}" if spec.length else (
         f"a list of {_plural(spec.item_type)}")
+    if spec.scalar_choices and not isinstance(value, list | tuple) and \
+            type(value).__name__ != "ndarray":
+        if any(_kind(value) == _kind(c) and value == c for c in spec.scalar_choices):
+            return None
+        alternatives = " or ".join(map(repr, spec.scalar_choices))
+        return f"expected {alternatives} or {what}, got {value!r}"
     if isinstance(value, str | bytes) or not (
             isinstance(value, list | tuple) or type(value).__name__ == "ndarray"):
         return f"expected {what}, got {value!r}"
@@ -312,10 +353,14 @@ def specs(cls: type) -> list[ParamSpec]:
         if meta is None:
             continue
         hint, item = hints[f.name], None
+        if typing.get_origin(hint) in (typing.Union, types.UnionType):  # tuple[str, ...] | str
+            hint = next((a for a in typing.get_args(hint)
+                         if typing.get_origin(a) in (tuple, list)), hint)
         if typing.get_origin(hint) in (tuple, list):
             args = [a for a in typing.get_args(hint) if a is not Ellipsis]
             hint, item = list, (args[0] if args else float)
-        out.append(ParamSpec(name=f.name, type=hint, default=f.default, item_type=item, **meta))
+        out.append(ParamSpec(name=f.metadata.get("key") or f.name, type=hint, default=f.default,
+                             item_type=item, field=f.name, **meta))
     cls._specs_cache = tuple(out)
     return out
 
@@ -378,19 +423,20 @@ class NodeParams:
     def __post_init__(self) -> None:
         errors = []
         for spec in specs(type(self)):
-            value = getattr(self, spec.name)
+            value = getattr(self, spec.field)
             msg = check_value(spec, value)
             if msg is not None:
                 errors.append(f"{spec.name}: {msg}")
             elif spec.type is float:
-                object.__setattr__(self, spec.name, float(value))
+                object.__setattr__(self, spec.field, float(value))
             elif spec.type is int:
-                object.__setattr__(self, spec.name, int(value))
+                object.__setattr__(self, spec.field, int(value))
             elif spec.type is bool:
-                object.__setattr__(self, spec.name, bool(value))
-            elif spec.type is list:
+                object.__setattr__(self, spec.field, bool(value))
+            elif spec.type is list and (isinstance(value, list | tuple)
+                                        or type(value).__name__ == "ndarray"):
                 items = value.tolist() if type(value).__name__ == "ndarray" else value
-                object.__setattr__(self, spec.name, tuple(spec.item_type(v) for v in items))
+                object.__setattr__(self, spec.field, tuple(spec.item_type(v) for v in items))
         if not errors:
             errors = [str(i) for i in self._cross_checks(self.to_dict()) if i.severity == "error"]
         if errors:
@@ -402,27 +448,38 @@ class NodeParams:
         return []
 
     def to_dict(self) -> dict[str, object]:
-        """Key -> value in deployed-file order."""
-        return {s.name: getattr(self, s.name) for s in specs(type(self))}
+        """Deployed key -> value in deployed-file order (dotted keys for nested blocks)."""
+        return {s.name: getattr(self, s.field) for s in specs(type(self))}
 
     @classmethod
     def from_dict(cls, values: Mapping[str, object]) -> NodeParams:
         """Build from a mapping (keys not given take the deployed defaults).
 
+        Keys are the deployed names (``detection.threshold``) or the attribute names
+        (``detection_threshold``).
+
         Raises
         ------
         ParamsError
-            On unknown keys (with a did-you-mean suggestion) or invalid values.
+            On unknown keys (with a did-you-mean suggestion), a key given under both its
+            names, or invalid values.
         """
-        names = [s.name for s in specs(cls)]
-        unknown = [k for k in values if k not in names]
-        if unknown:
-            msgs = []
-            for k in unknown:
+        all_specs = specs(cls)
+        field_of = {s.name: s.field for s in all_specs} | {s.field: s.field for s in all_specs}
+        names = [s.name for s in all_specs]
+        msgs, kwargs = [], {}
+        for k, v in values.items():
+            f = field_of.get(k)
+            if f is None:
                 hint = suggest_key(k, names)
                 msgs.append(f"{k}: unknown key" + (f"; did you mean {hint!r}?" if hint else ""))
+            elif f in kwargs:
+                msgs.append(f"{k}: given twice (as {f!r} and its deployed name)")
+            else:
+                kwargs[f] = v
+        if msgs:
             raise ParamsError(msgs)
-        return cls(**dict(values))
+        return cls(**kwargs)
 
     def warnings(self) -> list[str]:
         """Values that are valid but hit a defect of the deployed node, one line each."""
@@ -691,11 +748,207 @@ def camera_from_projection_params(p: ProjectionParams, width: int, height: int) 
                        distortion_model="plumb_bob", name=p.output_frame)
 
 
+#: YOLOv5's largest stride for the P5 models (yolov5n/s/m/l/x): input sizes are multiples.
+YOLOV5_STRIDE = 32
+# select_device's spellings once it has stripped, lower-cased and dropped 'cuda:' and
+# 'none': '' (the first GPU when there is one), 'cpu', 'mps', CUDA indices '0' / '0,1'.
+_DEVICE_RE = re.compile(r"(?:cpu|mps|\d+(?:,\d+)*)?\Z")
+
+
+def _empty_path_issues(values: Mapping[str, object], keys: tuple[str, ...],
+                       loader: str) -> list[Issue]:
+    return [Issue((k,), f"an empty path: {loader} has no file to load")
+            for k in keys if isinstance(values.get(k), str) and not values[k].strip()]
+
+
+@dataclass(frozen=True)
+class DetectorV5Params(NodeParams):
+    """Parameters of ``detectorv5_node`` (YOLOv5 on the camera images, PyTorch weights).
+
+    The node derives from the YOLOv5 ROS 2 wrapper (Ar-Ray-code/YOLOv5-ROS; its
+    source is not in the shared reference, so its behaviour here is read from that
+    wrapper and from YOLOv5's own ``check_img_size``, ``non_max_suppression`` and
+    ``select_device``): ``imagez_height`` / ``imagez_width`` go through
+    ``check_img_size``, which rounds a size up to a multiple of the stride (32) with a
+    logged warning (a warning here too); ``non_max_suppression`` asserts
+    ``0 <= conf_thres <= 1`` and ``0 <= iou_thres <= 1`` (errors here: the node fails
+    on its first image); boxes are kept when their score exceeds ``conf_thres`` and
+    NMS drops a box whose IoU with a better one of the same class (any class with
+    ``agnostic_nms``) exceeds ``iou_thres``, keeping at most ``max_det``. Only the
+    classes named in ``processed_classes`` are published, or every class with the
+    string ``"all"`` (the file's comment: put "all" for all classes).
+
+    ``weights`` and ``data`` are declared by the node but commented out in the
+    deployed file (the node then loads ``<its directory>/config/yolov5s.pt`` and
+    ``data/coco128.yaml``): they are optional keys here, never reported missing, and
+    written only when set to another value. ``classes`` (commented out as
+    ``classes: None``; YOLOv5's class-index filter) is not in the schema: a file cannot
+    write None (ROS reads the string "None"), and ``processed_classes`` filters by name.
+
+    Defaults are the deployed values.
+
+    Examples
+    --------
+    >>> p = DetectorV5Params()
+    >>> p.conf_thres, p.processed_classes, p.imagez_width
+    (0.25, ('person',), 640)
+    >>> DetectorV5Params(processed_classes="all").processed_classes
+    'all'
+    >>> DetectorV5Params(imagez_width=600).warnings()
+    ["imagez_width: 600 is not a multiple of YOLOv5's stride 32: check_img_size rounds it up to 608 (and logs a warning)"]
+    >>> DetectorV5Params(iou_thres=1.5)
+    Traceback (most recent call last):
+    workbench.errors.ParamsError: iou_thres: out of range: expected 0..1 IoU, got 1.5
+    """
+
+    node_name: ClassVar[str] = "detectorv5_node"
+
+    weights: str = param("config/yolov5s.pt", optional=True,
+                         help="Model weights (.pt, or an export YOLOv5's DetectMultiBackend "
+                         "loads: .onnx, .engine...); commented out in the deployed file, the "
+                         "node then loads config/yolov5s.pt under its own directory.")
+    data: str = param("data/coco128.yaml", optional=True,
+                      help="Dataset YAML with the class names (when the weights carry none); "
+                      "commented out in the deployed file (node default data/coco128.yaml "
+                      "under its directory).")
+    input_img_topic: str = param("sensor/camera_front", help="Input image topic "
+                                 "(sensor_msgs/Image, bgr8); /detector_node/images before.")
+    output_det_topic: str = param("preprocess/yolo_detections", help="Output topic of the 2D "
+                                  "detections (detection_matcher_node's Detect2D_topic); "
+                                  "/detector_node/detections before.")
+    imagez_height: int = param(640, unit="px", min=YOLOV5_STRIDE, step=YOLOV5_STRIDE,
+                               help="Inference image height; YOLOv5 rounds it up to a "
+                               "multiple of 32.")
+    imagez_width: int = param(640, unit="px", min=YOLOV5_STRIDE, step=YOLOV5_STRIDE,
+                              help="Inference image width; YOLOv5 rounds it up to a "
+                              "multiple of 32.")
+    conf_thres: float = param(0.25, unit="score", min=0.0, max=1.0, step=0.01,
+                              help="Keep a box when its score (objectness x class "
+                              "probability) is above this.")
+    iou_thres: float = param(0.45, unit="IoU", min=0.0, max=1.0, step=0.01,
+                             help="NMS drops a box whose IoU with a better-scored box of "
+                             "the same class is above this.")
+    max_det: int = param(1000, unit="detections", min=1, step=1,
+                         help="At most this many boxes per image after NMS.")
+    device: str = param("cpu", help="Inference device: 'cpu', a CUDA index '0' / 'cuda:0' "
+                        "/ '0,1', or '' for the first GPU when there is one.")
+    view_img: bool = param(False, help="Show the annotated image in an OpenCV window (needs "
+                           "a display).")
+    agnostic_nms: bool = param(False, help="Class-agnostic NMS: boxes of different classes "
+                               "suppress each other too.")
+    line_thickness: int = param(2, unit="px", min=0, step=1,
+                                help="Box line width in the annotated image (0: YOLOv5 "
+                                "picks one from the image size).")
+    half: bool = param(False, help="FP16 inference; YOLOv5 ignores it on the CPU.")
+    dnn: bool = param(False, help="Run ONNX weights through OpenCV DNN instead of "
+                      "onnxruntime.")
+    processed_classes: tuple[str, ...] | str = param(
+        ("person",), scalar_choices=("all",),
+        help='Class names whose detections are published, or the string "all" for every '
+        "class.")
+
+    @classmethod
+    def _cross_checks(cls, values: Mapping[str, object]) -> list[Issue]:
+        out = _empty_path_issues(values, ("weights",), "DetectMultiBackend")
+        device = values.get("device")
+        if isinstance(device, str):
+            spelled = device.strip().lower().replace("cuda:", "").replace("none", "")
+            if not _DEVICE_RE.match(spelled):
+                out.append(Issue(("device",), f"{device!r} is not a device YOLOv5's "
+                                 "select_device accepts ('cpu', 'mps', '0', 'cuda:0', '0,1' "
+                                 "or '')"))
+            elif values.get("half") is True and spelled in ("cpu", "mps"):
+                out.append(Issue(("half", "device"), f"half has no effect on device "
+                                 f"{device!r} (YOLOv5 uses FP16 on CUDA only)", "warning"))
+        classes = values.get("processed_classes")
+        if isinstance(classes, list | tuple):
+            blank = [i for i, c in enumerate(classes) if not str(c).strip()]
+            if blank:
+                out.append(Issue(("processed_classes",), f"element {blank[0]}: an empty "
+                                 "class name matches no class"))
+            dups = sorted({c for c in classes if list(classes).count(c) > 1})
+            if dups:
+                out.append(Issue(("processed_classes",), "listed more than once: "
+                                 + ", ".join(map(repr, dups)), "warning"))
+            if "all" in classes and len(classes) > 1:
+                out.append(Issue(("processed_classes",), '"all" inside a list of classes; '
+                                 'the file\'s comment says to write the string "all" for '
+                                 "every class", "warning"))
+        for key in ("imagez_height", "imagez_width"):
+            v = values.get(key)
+            if isinstance(v, int) and v % YOLOV5_STRIDE:
+                up = -(-v // YOLOV5_STRIDE) * YOLOV5_STRIDE
+                out.append(Issue((key,), f"{v} is not a multiple of YOLOv5's stride "
+                                 f"{YOLOV5_STRIDE}: check_img_size rounds it up to {up} (and "
+                                 "logs a warning)", "warning"))
+        return out
+
+
+@dataclass(frozen=True)
+class DetectorParams(NodeParams):
+    """Parameters of ``detector_node`` (openrobotics_darknet_ros: darknet YOLOv3-tiny).
+
+    The file holds two nested blocks, ``network: {config, weights, class_names}`` and
+    ``detection: {threshold, nms_threshold}``; ROS 2 names their keys with dots
+    (``network.config``, ``detection.threshold``), and so do :func:`specs`, the params
+    file (:meth:`ParamsFile.flat`), its check and its messages. The attributes spell
+    the dot as ``_`` (``p.detection_threshold``); :meth:`NodeParams.from_dict` and
+    :meth:`NodeParams.to_dict` take and give the dotted names.
+
+    The node (its source: ``src/detector_node.cpp``) declares the three ``network.*``
+    paths read-only and without a default: a file without them is an error (the node
+    does not start). Its parameter callback refuses a runtime change of either
+    threshold outside [0, 1] (values read at start-up are not checked there; out of
+    range is an error here either way). Darknet keeps a box whose class probability is
+    above ``detection.threshold`` and ``do_nms_sort`` drops a box whose IoU with a
+    better one of the same class exceeds ``detection.nms_threshold``. It subscribes to
+    ``~/images`` and publishes ``~/detections`` (not parameters). Defaults are the
+    deployed values.
+
+    Examples
+    --------
+    >>> p = DetectorParams()
+    >>> p.detection_threshold, p.to_dict()["network.class_names"]
+    (0.25, './model/coco.names')
+    >>> DetectorParams.from_dict({"detection.nms_threshold": 0.5}).detection_nms_threshold
+    0.5
+    >>> DetectorParams(detection_threshold=-0.1)
+    Traceback (most recent call last):
+    workbench.errors.ParamsError: detection.threshold: out of range: expected 0..1 score, got -0.1
+    """
+
+    node_name: ClassVar[str] = "detector_node"
+
+    network_config: str = param("./model/yolov3-tiny.cfg", key="network.config", required=True,
+                                help="Darknet network description (.cfg); read-only, no "
+                                "default.")
+    network_weights: str = param("./model/yolov3-tiny.weights", key="network.weights",
+                                 required=True, help="Darknet weights file; read-only, no "
+                                 "default.")
+    network_class_names: str = param("./model/coco.names", key="network.class_names",
+                                     required=True, help="Class names, one per line; "
+                                     "read-only, no default.")
+    detection_threshold: float = param(0.25, key="detection.threshold", unit="score", min=0.0,
+                                       max=1.0, step=0.01,
+                                       help="Minimum detection confidence [0.0, 1.0].")
+    detection_nms_threshold: float = param(0.45, key="detection.nms_threshold", unit="IoU",
+                                           min=0.0, max=1.0, step=0.01,
+                                           help="Non Maximal Suppression threshold for "
+                                           "filtering overlapping boxes [0.0, 1.0].")
+
+    @classmethod
+    def _cross_checks(cls, values: Mapping[str, object]) -> list[Issue]:
+        return _empty_path_issues(
+            values, ("network.config", "network.weights", "network.class_names"), "darknet")
+
+
 #: Deployed node name -> schema class.
 NODE_SCHEMAS: dict[str, type[NodeParams]] = {
     "pcl_preprocessing_node": PclPreprocessingParams,
     "clustering_node": ClusteringParams,
     "projection_node": ProjectionParams,
+    "detector_node": DetectorParams,
+    "detectorv5_node": DetectorV5Params,
 }
 
 

@@ -35,6 +35,11 @@ def _finite(x: object) -> bool:
     return x is not None and isinstance(x, int | float) and math.isfinite(x)
 
 
+def _attr(spec: ParamSpec) -> str:
+    """The schema object's attribute of a key (``detection_threshold`` for ``detection.threshold``)."""
+    return getattr(spec, "field", None) or spec.name
+
+
 def is_list_spec(spec: ParamSpec) -> bool:
     """True when the parameter's value is a sequence (``list``, ``tuple``, ``list[float]``...)."""
     t = typing.get_origin(spec.type) or spec.type
@@ -50,7 +55,12 @@ def _element_type(spec: ParamSpec) -> type:
 
 
 def format_list(values: Iterable[object]) -> str:
-    """The text a list key is shown as: ``"1.0, 0.0, 320.5"`` (shortest round-trip floats)."""
+    """The text a list key is shown as: ``"1.0, 0.0, 320.5"`` (shortest round-trip floats).
+
+    A scalar in place of the list (``processed_classes: "all"``) is shown as it is.
+    """
+    if isinstance(values, str):
+        return values
     return ", ".join(repr(v) if isinstance(v, float) else str(v).lower() if isinstance(v, bool)
                      else str(v) for v in values)
 
@@ -82,6 +92,8 @@ def parse_list(spec: ParamSpec, text: str, like: object = None) -> list | tuple:
         Naming the key when an item is not of the item type.
     """
     elem = _element_type(spec)
+    if text.strip() in (getattr(spec, "scalar_choices", None) or ()):
+        return text.strip()  # e.g. processed_classes: "all" instead of a list of classes
     body = text.strip().strip("[]()")
     if elem is str:
         items = [t.strip().strip("'\"") for t in body.split(",") if t.strip()]
@@ -179,7 +191,7 @@ def param_widgets(params: object, names: Iterable[str] | None = None) -> dict[st
             continue
         if wanted is None and spec.type not in (bool, int, float) and not is_list_spec(spec):
             continue
-        out[spec.name] = widget_for(spec, getattr(params, spec.name))
+        out[spec.name] = widget_for(spec, getattr(params, _attr(spec)))
     return out
 
 
@@ -275,7 +287,7 @@ class ParamPanel:
         self.notes: dict[str, w.HTML] = {}
         self._rows: dict[str, w.VBox] = {}
         for name, spec in self._specs.items():
-            wid = widget_for(spec, getattr(params, name))
+            wid = widget_for(spec, getattr(params, _attr(spec)))
             wid.observe(lambda change, n=name: self._on_widget(n, change["new"]), names="value")
             note = w.HTML(layout=w.Layout(margin="-2px 0 6px 174px", width="250px",
                                           display="none"))
@@ -368,8 +380,8 @@ class ParamPanel:
             raise ParamsError(msgs)
 
     def _widget_value(self, name: str) -> object:
-        value = getattr(self.params, name)
         spec = self._specs[name]
+        value = getattr(self.params, _attr(spec))
         if is_list_spec(spec):
             return format_list(value)
         if spec.type is str:
@@ -397,9 +409,9 @@ class ParamPanel:
             return
         spec = self._specs[name]
         try:
-            value = parse_list(spec, shown, getattr(self.params, name)) if is_list_spec(spec) \
-                else shown
-            new = dataclasses.replace(self.params, **{name: value})
+            value = parse_list(spec, shown, getattr(self.params, _attr(spec))) \
+                if is_list_spec(spec) else shown
+            new = dataclasses.replace(self.params, **{_attr(spec): value})
         except WorkbenchError as exc:
             self._reject(name, shown, exc)
             return
