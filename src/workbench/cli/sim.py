@@ -35,10 +35,23 @@ def register(subparsers) -> None:
         "--lidar", choices=sorted(LIDARS), default="mid70", help="sensor (default mid70)"
     )
     p.add_argument("--rate", type=float, default=10.0, help="frame rate in Hz (default 10)")
-    p.add_argument("--boxes", type=int, default=SceneConfig.n_boxes, help="number of static crates")
+    p.add_argument("--boxes", type=int, default=None,
+                   help=f"number of static crates (default {SceneConfig.n_boxes}; 4 with --road)")
     p.add_argument(
-        "--persons", type=int, default=SceneConfig.n_persons, help="number of walking people"
+        "--persons", type=int, default=None,
+        help=f"number of walking people (default {SceneConfig.n_persons}; 2 with --road)",
     )
+    p.add_argument(
+        "--road", action="store_true",
+        help="paint a lane on the floor (solid yellow left, dashed white right; the sensor "
+             "drives in it, objects kept off it); the lines' polylines go to ground_truth.json "
+             "'road' (LiDAR frame)",
+    )
+    p.add_argument("--lane-width", type=float, default=2.0,
+                   help="with --road: distance between the two lines, metres (default 2.0)")
+    p.add_argument("--curvature", type=float, default=None,
+                   help="with --road: 1/radius in 1/m, + left (default: drawn from the seed "
+                        "within +-1/40)")
     p.add_argument(
         "--no-ceiling", action="store_true",
         help="open the room at the top (rays leaving over the walls give no point)",
@@ -94,9 +107,21 @@ def run(args: argparse.Namespace) -> int:
     """Run ``workbench sim`` and print a one-paragraph summary; return the exit code."""
     if args.out is None:
         raise WorkbenchError("--out is required (the output folder)")
+    road = args.road
+    n_boxes = args.boxes if args.boxes is not None else (4 if road else SceneConfig.n_boxes)
+    n_persons = (args.persons if args.persons is not None
+                 else (2 if road else SceneConfig.n_persons))
     config = SceneConfig(
-        room=Room(ceiling=not args.no_ceiling), n_boxes=args.boxes, n_persons=args.persons
+        room=Room(ceiling=not args.no_ceiling), n_boxes=n_boxes, n_persons=n_persons
     )
+    scene = None
+    if road:
+        from ..sim.lanes import make_road_scene
+
+        if not args.lane_width > 0:
+            raise WorkbenchError(f"--lane-width must be > 0 m, got {args.lane_width}")
+        scene = make_road_scene(args.seed, lane_width=args.lane_width,
+                                curvature=args.curvature, config=config)
     out = simulate(
         args.out,
         frames=args.frames,
@@ -105,6 +130,7 @@ def run(args: argparse.Namespace) -> int:
         rate_hz=args.rate,
         progress=not args.quiet,
         config=config,
+        scene=scene,
         overwrite=args.overwrite,
         camera=args.camera,
         image_delay=args.image_delay,
@@ -160,7 +186,18 @@ def summary(rec: Recording) -> str:
         f"{rec.root / 'pcl'}, boxes (sensor frame) in {rec.root / 'ground_truth.json'}, "
         f"per-point instance labels in {rec.root / 'gt'}."
         + _camera_summary(rec)
+        + _road_summary(rec)
     )
+
+
+def _road_summary(rec: Recording) -> str:
+    road = rec.meta.get("road")
+    if not isinstance(road, dict):
+        return ""
+    lines = ", ".join(f"{ln.get('name')} ({ln.get('color')}, "
+                      f"{'dashed' if ln.get('dash') else 'solid'})" for ln in road["lines"])
+    return (f" Lane markings {lines}, curvature {road.get('curvature', 0.0):.4f} 1/m; their "
+            f"polylines (LiDAR frame) in ground_truth.json 'road'.")
 
 
 def _camera_summary(rec: Recording) -> str:

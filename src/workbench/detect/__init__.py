@@ -7,15 +7,20 @@
 * :func:`nms` / :func:`box_iou` (vectorised numpy),
 * :func:`read_class_names` (``.names`` / ``.txt`` / YAML),
 * :func:`to_detection_msgs` / :func:`from_detection_msgs`: detections as the
-  deployed ``vision_msgs/Detection2DArray`` carries them.
+  deployed ``vision_msgs/Detection2DArray`` carries them,
+* :class:`SimulatedDetector` / :func:`simulate_detections`: a generated scene's true
+  boxes through a noise model (:mod:`workbench.detect.simulated`, source "simulated"),
+* :func:`detect_lanes`: classical lane markings (:mod:`workbench.detect.lanes`).
 """
 
 from ..types import Detections2D
+from .lanes import LaneFit, LaneParams, LaneResult, T_cam_ground_from_lidar, detect_lanes
 from .layouts import LAYOUTS, LayoutError
 from .messages import from_detection_msgs, to_detection_msgs
 from .names import ClassNamesError, read_class_names
 from .nms import box_iou, nms
 from .onnx_runner import PRESETS, Detector, ImageError, ModelError, Preprocess, read_image
+from .simulated import DetectorNoise, SimulatedDetector, SimulatedFrame, simulate_detections
 
 __all__ = [
     "LAYOUTS",
@@ -23,14 +28,23 @@ __all__ = [
     "ClassNamesError",
     "Detections2D",
     "Detector",
+    "DetectorNoise",
     "ImageError",
+    "LaneFit",
+    "LaneParams",
+    "LaneResult",
     "LayoutError",
     "ModelError",
     "Preprocess",
+    "SimulatedDetector",
+    "SimulatedFrame",
+    "T_cam_ground_from_lidar",
     "box_iou",
+    "detect_lanes",
     "from_detection_msgs",
     "nms",
     "read_class_names",
     "read_image",
+    "simulate_detections",
     "to_detection_msgs",
 ]

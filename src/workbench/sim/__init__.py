@@ -7,6 +7,7 @@ frames, seed, camera=...)`` writes a whole recording in the deployed writer node
 layout (see :mod:`workbench.io.recording` and :mod:`workbench.sim.generate`) with
 per-frame ground truth. ``simulate_calibration_session(out_dir, board, views, seed)``
 writes a calibration session (:mod:`workbench.sim.calib_session`).
+``make_road_scene(seed)`` paints a lane on the floor (:mod:`workbench.sim.lanes`).
 """
 
 from .calib_session import (
@@ -25,6 +26,7 @@ from .camera import (
     visible_boxes,
 )
 from .generate import simulate
+from .lanes import LaneLine, Road, make_road_scene, road_truth
 from .scene import (
     BACKGROUND,
     CLASSES,
@@ -46,8 +48,10 @@ __all__ = [
     "LIDARS",
     "BoardPlacement",
     "CameraRender",
+    "LaneLine",
     "Mount",
     "Room",
+    "Road",
     "RosetteLidar",
     "Scene",
     "SceneConfig",
@@ -57,8 +61,10 @@ __all__ = [
     "camera_T_cam_lidar",
     "default_camera",
     "get_lidar",
+    "make_road_scene",
     "make_scene",
     "render_camera",
+    "road_truth",
     "sample_board_poses",
     "scan",
     "scan_with_labels",

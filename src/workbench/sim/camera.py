@@ -17,7 +17,9 @@ Shading (linear, BGR): Lambertian with a point light 0.3 m above the camera
 colour of their class (:data:`CLASS_COLORS`) scaled by their reflectivity (the LiDAR
 intensity's reflectivity, so image brightness and LiDAR intensity agree); floor,
 walls and ceiling are neutral greys with a mild procedural texture (floor tiles,
-plaster, ceiling panels) so that they are not flat. A board plate's printed face is
+plaster, ceiling panels) so that they are not flat; a scene with a road
+(:mod:`workbench.sim.lanes`) has its lane paint in the floor's albedo at each
+sub-sample's hit point. A board plate's printed face is
 its :meth:`Board.render` texture, sampled bilinearly at the hit point's board
 coordinates; its back and edges are grey. Seeded Gaussian noise (``noise_sigma``
 grey levels) is added last.
@@ -444,7 +446,7 @@ def _view(scene: Scene, camera: CameraModel, T_cam_lidar: np.ndarray, s: int) ->
 
     room = scene.room
     key = (_camera_key(camera, s), T_cam_lidar.tobytes(), scene.mount.xyz, scene.mount.yaw,
-           room.length, room.width, room.wall_height, room.ceiling)
+           room.length, room.width, room.wall_height, room.ceiling, scene.road)
     view = _VIEW_CACHE.get(key)
     if view is not None:
         return view
@@ -460,7 +462,7 @@ def _view(scene: Scene, camera: CameraModel, T_cam_lidar: np.ndarray, s: int) ->
     z_cam = np.ascontiguousarray(rays_cam[c :: s * s, 2], dtype=np.float32)
     tensor = o3d.core.Tensor(rays)
     centre = o3d.core.Tensor(np.ascontiguousarray(rays[c :: s * s]))
-    empty = Scene(room=room, mount=scene.mount)
+    empty = Scene(room=room, mount=scene.mount, road=scene.road)
     rc, _, _ = empty.raycasting_scene(0.0)
     ans = rc.cast_rays(tensor)
     t_hit = ans["t_hit"].numpy()
@@ -476,7 +478,11 @@ def _view(scene: Scene, camera: CameraModel, T_cam_lidar: np.ndarray, s: int) ->
     names = [name for name, _, _ in _ROOM_SURFACES]
     codes = np.array([names.index(k) for k in empty.geometry_kinds()], dtype=np.int8)
     shade = _shade(p, ans["primitive_normals"].numpy()[idx], dirs[idx], origin)
-    room_rgb[idx] = _room_colors(q, codes[gid[idx]]) * shade[:, None]
+    albedo = _room_colors(q, codes[gid[idx]])
+    if scene.road is not None:  # lane paint on the floor (sub-samples: anti-aliased edges)
+        fl = np.flatnonzero(codes[gid[idx]] == 0)
+        albedo[fl] = scene.road.paint(q[fl, :2], albedo[fl])
+    room_rgb[idx] = albedo * shade[:, None]
     room_rgb.setflags(write=False)
     H, W = camera.height, camera.width
     room_image = room_rgb.reshape(H, W, s * s, 3).sum(axis=2) * np.float32(1.0 / (s * s))

@@ -29,6 +29,11 @@ stamped with that time: by default (``image_delay = 0``) the image and the cloud
 the same instant and have equal stamps. ``box`` is the bounding box of the object's
 visible pixels in the instance image (occlusion-aware; null when it covers no pixel
 centre), ``n_pixels`` their number.
+
+A scene with lane markings (:func:`workbench.sim.lanes.make_road_scene`, ``workbench sim
+--road``) adds a top-level ``"road"`` entry (:func:`workbench.sim.lanes.road_truth`): each
+painted line's name, colour, width, dash pattern and centre polyline ``[[x, y, z], ...]``
+on the floor in the LiDAR frame, with its arc length ``"s"`` along the lane.
 """
 
 from __future__ import annotations
@@ -167,6 +172,10 @@ def simulate(
         },
         "classes": list(CLASSES),
     }
+    if scn.road is not None:  # lane markings: the lines' polylines (LiDAR frame, on the floor)
+        from .lanes import road_truth
+
+        meta["road"] = road_truth(scn)
     if cam is not None:
         meta["camera"] = {
             "camera_info": "camera_info.yaml",

@@ -31,6 +31,7 @@ import numpy as np
 from ..errors import WorkbenchError
 from ..geometry import invert_transform, make_transform, rot_z, transform_points
 from ..types import Box3D
+from .lanes import Road
 
 if TYPE_CHECKING:  # open3d is imported lazily: it takes a second to load
     import open3d as o3d
@@ -402,6 +403,9 @@ class Scene:
         Seed the scene was generated from (informative).
     boards : tuple of BoardPlacement
         Calibration boards (none in generated scenes; calibration sessions place them).
+    road : workbench.sim.lanes.Road or None
+        Lane markings painted on the floor (:func:`workbench.sim.lanes.make_road_scene`);
+        None (default): a plain floor.
     """
 
     room: Room = field(default_factory=Room)
@@ -409,6 +413,7 @@ class Scene:
     objects: tuple[SceneObject, ...] = ()
     seed: int | None = None
     boards: tuple[BoardPlacement, ...] = ()
+    road: Road | None = None
 
     def boxes(self, t: float, frame: str = "lidar") -> list[Box3D]:
         """Ground-truth boxes of every object at time ``t``.
@@ -513,7 +518,8 @@ class Scene:
         return room + [o.label for o in self.objects] + ["board"] * len(self.boards)
 
     def to_dict(self) -> dict:
-        """JSON-ready description (what ``scene.json`` holds; ``boards`` only when there are any)."""
+        """JSON-ready description (what ``scene.json`` holds; ``boards`` and ``road`` only when
+        there are any)."""
         d = {
             "format": SCENE_FORMAT,
             "seed": self.seed,
@@ -529,6 +535,8 @@ class Scene:
         }
         if self.boards:
             d["boards"] = [b.to_dict() for b in self.boards]
+        if self.road is not None:
+            d["road"] = self.road.to_dict()
         return d
 
     @classmethod
@@ -545,6 +553,7 @@ class Scene:
                 objects=tuple(SceneObject.from_dict(o) for o in d["objects"]),
                 seed=d.get("seed"),
                 boards=tuple(BoardPlacement.from_dict(b) for b in d.get("boards", [])),
+                road=None if d.get("road") is None else Road.from_dict(d["road"]),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise WorkbenchError(f"scene: malformed description ({exc!r})") from exc
@@ -577,6 +586,9 @@ class SceneConfig:
         Range of forward distance / range from the sensor of every placed object.
     clearance : float
         Minimum gap between objects' areas and between objects and walls, metres.
+    road : workbench.sim.lanes.Road or None
+        Lane markings on the floor; objects keep ``clearance`` from the paint's corridor
+        (None: a plain floor, and the placement draws exactly as without this field).
     """
 
     room: Room = field(default_factory=Room)
@@ -594,6 +606,7 @@ class SceneConfig:
     min_distance: float = 3.0
     max_distance: float = 18.0
     clearance: float = 0.3
+    road: Road | None = None
 
 
 def make_scene(seed: int, config: SceneConfig | None = None) -> Scene:
@@ -633,7 +646,8 @@ def make_scene(seed: int, config: SceneConfig | None = None) -> Scene:
             f"make_scene: could not place {cfg.n_persons} persons and {cfg.n_boxes} boxes in the "
             "visible part of the room; use fewer objects, a larger room or a wider view"
         )
-    return Scene(room=cfg.room, mount=cfg.mount, objects=tuple(objects), seed=int(seed))
+    return Scene(room=cfg.room, mount=cfg.mount, objects=tuple(objects), seed=int(seed),
+                 road=cfg.road)
 
 
 # -- placement ---------------------------------------------------------------------------
@@ -662,6 +676,8 @@ def _place_all(rng: np.random.Generator, cfg: SceneConfig) -> list[SceneObject] 
     def free(aabb: np.ndarray, is_box: bool) -> bool:
         c = cfg.clearance
         if not _aabb_visible(aabb, cfg, T_lidar_room):
+            return False
+        if cfg.road is not None and cfg.road.keep_out(aabb, c):
             return False
         if any(
             aabb[0] < b[2] + c and b[0] < aabb[2] + c and aabb[1] < b[3] + c and b[1] < aabb[3] + c
