@@ -201,3 +201,34 @@ def test_on_a_generated_recording(recording):
         touches_border = x0 == 0 or y0 == 0 or x1 == cam.width - 1 or y1 == cam.height - 1
         if not others.any() and not touches_border and b["n_pixels"] > 200:
             assert occ[k] < 0.15, (b, occ[k])
+
+
+def test_mot_export_and_figure_say_simulated(recording, tmp_path):
+    from workbench.io.mot import read_mot
+
+    noise = DetectorNoise(fp_rate=1.0)
+    det = SimulatedDetector(noise, seed=2)
+    frames = det.run_recording(recording)
+    assert len(frames) == recording.n_images == 2
+    with pytest.raises(SimulatedDetectorError, match="simulated"):
+        from workbench.detect.simulated import write_simulated_mot
+
+        write_simulated_mot(tmp_path / "det.txt", frames, noise, 2)
+    path = write_simulated_mot(tmp_path / "det_simulated.txt", frames, noise, 2)
+    table = read_mot(path)
+    side = json.loads(path.with_suffix(".json").read_text())
+    assert side["source"] == "simulated" and len(side["track_ids"]) == len(table)
+    assert len(table) == sum(len(f.detections) for f in frames)
+    np.testing.assert_allclose(table.xyxy[: len(frames[0].detections)],
+                               frames[0].detections.xyxy)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from workbench.detect.simulated import draw_simulated
+
+    fig, ax = plt.subplots()
+    draw_simulated(ax, recording.image(0), frames[0])
+    assert "SIMULATED" in ax.get_title()
+    plt.close(fig)

@@ -186,3 +186,22 @@ def test_cli_sim_road_writes_the_lines(tmp_path, capsys):
     p = np.array(gt["road"]["lines"][0]["polyline"])
     np.testing.assert_allclose(p[:, 2], -0.6, atol=1e-6)  # on the floor, LiDAR frame
     assert json.loads((out / "scene.json").read_text())["road"]["curvature"] == 0.01
+
+
+def test_on_a_recorded_road_with_jpeg_images(tmp_path):
+    from workbench.detect.lanes import ground_from_recording
+    from workbench.io.recording import Recording
+    from workbench.sim import simulate
+
+    sc = make_road_scene(4, lane_width=2.4)
+    out = simulate(tmp_path / "rec", frames=1, seed=4, scene=sc, camera="plumb_bob",
+                   progress=False)
+    rec = Recording.open(out)
+    cam, Tg = ground_from_recording(rec)
+    res = detect_lanes(rec.image(0), cam, Tg)
+    cam_x = invert_transform(np.asarray(rec.meta["camera"]["T_cam_lidar"]))[0, 3]
+    lines = {ln["name"]: ln for ln in rec.meta["road"]["lines"]}
+    assert len(res.lines) == 2
+    for fit in res.lines:
+        e = lateral_errors(fit, np.array(lines[fit.side]["polyline"]), cam_x + np.arange(2.5, 5.01, 0.5))
+        assert np.abs(e).max() < 0.05, (fit.side, e)

@@ -56,6 +56,7 @@ __all__ = [
     "bev_maps",
     "detect_lanes",
     "draw_lanes",
+    "ground_from_recording",
     "ground_homography",
     "lateral_errors",
 ]
@@ -131,6 +132,25 @@ def T_cam_ground_from_lidar(T_cam_lidar: np.ndarray, lidar_height: float) -> np.
     if not np.isfinite(lidar_height) or lidar_height <= 0:
         raise LaneDetectionError(f"lidar_height: expected a height > 0 m, got {lidar_height}")
     return T @ make_transform(None, [0.0, 0.0, -float(lidar_height)])
+
+
+def ground_from_recording(rec) -> tuple[CameraModel, np.ndarray]:
+    """The camera and ``T_cam_ground`` of a generated recording (``workbench sim --camera``).
+
+    The camera is the recording's ``camera_info.yaml``, ``T_cam_lidar`` its ground truth's
+    ``"camera"`` entry, the LiDAR's height above the floor the z of its ``sensor_pose``.
+    """
+    from ..io.calibration import read_camera_info
+
+    cam_meta = rec.meta.get("camera")
+    pose = rec.meta.get("sensor_pose")
+    if not isinstance(cam_meta, dict) or not isinstance(pose, dict):
+        raise LaneDetectionError(
+            f"{rec.root / 'ground_truth.json'}: no 'camera' / 'sensor_pose' entry (a generated "
+            "recording with a camera is needed: workbench sim --camera)")
+    camera = read_camera_info(rec.root / cam_meta.get("camera_info", "camera_info.yaml"))
+    T = np.asarray(cam_meta["T_cam_lidar"], dtype=np.float64)
+    return camera, T_cam_ground_from_lidar(T, float(pose["xyz"][2]))
 
 
 def ground_homography(K: np.ndarray, T_cam_ground: np.ndarray) -> np.ndarray:

@@ -5,8 +5,10 @@ recording's truth (``ground_truth.json`` ``"boxes_2d"``, the bounding box of eac
 object's visible pixels, see :mod:`workbench.sim.generate`) passes through a
 :class:`DetectorNoise` that the user sets. Everything it outputs is labelled as
 simulated: ``Detections2D.source == "simulated"``, ``"source": "simulated"`` in its
-JSON (:meth:`SimulatedFrame.to_dict`), ``simulated`` in the MOT rows' comment-free
-files it writes and in the titles of its figures (:func:`draw_simulated`).
+JSON (:meth:`SimulatedFrame.to_dict`), its MOT export (:func:`write_simulated_mot`: a
+MOT txt file has no room for a label, so the file is named ``*simulated*`` and a
+sidecar JSON says ``"source": "simulated"`` with the noise model, the seed and each
+row's true ``track_id``) and the titles of its figures (:func:`draw_simulated`).
 
 The noise model, per true box with a visible box (objects that cover no pixel centre
 are never detected):
@@ -75,6 +77,7 @@ __all__ = [
     "occlusions",
     "simulate_detections",
     "simulated_rng",
+    "write_simulated_mot",
 ]
 
 SOURCE = "simulated"
@@ -556,6 +559,15 @@ class SimulatedDetector:
         return _simulate(boxes_2d, self.noise, simulated_rng(self.seed, index), image_size,
                          occ, index)
 
+    def run_recording(self, rec, frames: Sequence[int] | None = None,
+                      progress: bool = False) -> list[SimulatedFrame]:
+        """:meth:`recording` over ``frames`` (default every image), in order."""
+        from tqdm.auto import tqdm
+
+        idx = range(rec.n_images) if frames is None else frames
+        return [self.recording(rec, i) for i in tqdm(list(idx), desc="simulated detector",
+                                                      disable=not progress)]
+
     def recording(self, rec, i: int) -> SimulatedFrame:
         """Simulated detections of image ``i`` of a generated recording (with a camera).
 
@@ -577,6 +589,47 @@ class SimulatedDetector:
         occ = occlusions(entry["boxes_2d"], full)
         return self.frame(entry["boxes_2d"], i, image_size=(camera.width, camera.height),
                           occlusion=occ)
+
+
+def write_simulated_mot(path, frames: Sequence[SimulatedFrame], noise: DetectorNoise,
+                        seed: int, first_frame: int = 1):
+    """Write simulated detections as MOT txt (``frame, -1, x, y, w, h, score, -1, -1, -1``).
+
+    Parameters
+    ----------
+    path : path-like
+        The txt file; its name must contain ``simulated`` (e.g. ``det_simulated.txt``) so
+        that the file says what it is. Beside it, ``<stem>.json`` holds
+        ``{"source": "simulated", "seed", "noise", "first_frame", "frames": [frame index
+        per MOT frame], "track_ids": [true track_id per row, -1 = false positive],
+        "classes": [reported class per row]}``.
+    frames : sequence of SimulatedFrame
+        ``frames[k]`` becomes MOT frame ``first_frame + k``.
+
+    Returns
+    -------
+    Path
+        The txt file.
+    """
+    from pathlib import Path
+
+    from ..io.atomic import atomic_write_json
+    from ..io.mot import MotTable, write_mot
+
+    path = Path(path)
+    if "simulated" not in path.name:
+        raise SimulatedDetectorError(
+            f"{path}: a simulated detector's MOT file must say so in its name "
+            "(e.g. det_simulated.txt)")
+    table = MotTable.from_detections([f.detections for f in frames], first_frame=first_frame)
+    out = write_mot(path, table)
+    atomic_write_json(path.with_suffix(".json"), {
+        "source": SOURCE, "seed": int(seed), "noise": noise.to_dict(),
+        "first_frame": int(first_frame), "frames": [int(f.frame) for f in frames],
+        "track_ids": [int(t) for f in frames for t in f.track_ids],
+        "classes": [lab for f in frames for lab in f.detections.labels],
+    })
+    return out
 
 
 def draw_simulated(ax, image_bgr: np.ndarray, frame: SimulatedFrame, title: str = "") -> None:
