@@ -3,6 +3,11 @@
 Matching is one-to-one and maximises the total IoU among pairs whose IoU is at
 least the threshold (Hungarian assignment, as in the KITTI and nuScenes
 evaluation tools), so a cluster that overlaps two objects counts once.
+
+The same matching scores 2D detections (:func:`evaluate_2d`, image boxes, IoU 0.5 by
+default, per class or class-agnostic): precision, recall and F1 at a confidence
+threshold, per-class counts, and the precision-recall curve over the confidence
+threshold with its average precision (:func:`pr_curve_2d`).
 """
 
 from __future__ import annotations
@@ -14,11 +19,18 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from .geometry import iou_bev
-from .types import Box3D
+from .types import Box3D, Detections2D
 
 __all__ = [
     "ChainFrame",
+    "Eval2D",
     "FrameEval",
+    "average_precision",
+    "evaluate_2d",
+    "evaluate_frame_2d",
+    "match_boxes_2d",
+    "pr_curve_2d",
+    "truth_from_boxes_2d",
     "evaluate_chain",
     "evaluate_frame",
     "ignore_mask",
@@ -96,6 +108,8 @@ class FrameEval:
     def pred_status(self) -> list[str]:
         """Per prediction: ``"tp"``, ``"fp"`` or ``"ignored"`` (matched an ignored object)."""
         out = ["fp"] * self.n_pred
+        for p in self.ignored_pred:  # e.g. an unmatched 2D box inside a DontCare region
+            out[p] = "ignored"
         for p, g, _ in self.matches:
             out[p] = "ignored" if g in self.ignored_gt else "tp"
         return out
@@ -284,3 +298,346 @@ def sweep_clustering(
         out["boxes_ms"].append(float(np.median(box_ms)))
         out["cluster_ms"].append(float(np.median(clu_ms)))
     return out
+
+
+# --- 2D detections ----------------------------------------------------------------------
+
+
+def truth_from_boxes_2d(
+    boxes_2d: Sequence[dict], names: Sequence[str] | None = None
+) -> tuple[Detections2D, np.ndarray]:
+    """A generated frame's true 2D boxes (``ground_truth.json`` ``"boxes_2d"``) as detections.
+
+    Parameters
+    ----------
+    boxes_2d : sequence of dict
+        ``{"track_id", "class", "box": [x_min, y_min, x_max, y_max] | None, "n_pixels"}``
+        with *inclusive* pixel indices; entries whose box is None (nothing visible) are
+        left out.
+    names : sequence of str, optional
+        Class names (id -> name); default the classes in order of appearance.
+
+    Returns
+    -------
+    truth : Detections2D
+        ``xyxy = (x_min, y_min, x_max + 1, y_max + 1)`` in the continuous pixel coordinates
+        of :class:`~workbench.types.Detections2D` (pixel ``u`` covers ``[u, u + 1)``),
+        scores 1, ``source`` ``"truth"``.
+    n_pixels : (N,) int64 ndarray
+        Visible pixels of each kept box (to ignore tiny objects).
+    """
+    from .errors import ShapeError
+
+    names = list(names) if names is not None else []
+    xyxy, ids, npix = [], [], []
+    for k, b in enumerate(boxes_2d):
+        if b.get("box") is None:
+            continue
+        box = np.asarray(b["box"], dtype=np.float64).reshape(-1)
+        if box.shape != (4,) or box[2] < box[0] or box[3] < box[1]:
+            raise ShapeError(f"boxes_2d[{k}].box: expected [x_min, y_min, x_max, y_max] "
+                             f"inclusive pixel indices, got {b['box']}")
+        cls = str(b.get("class", "object"))
+        if cls not in names:
+            names.append(cls)
+        xyxy.append([box[0], box[1], box[2] + 1.0, box[3] + 1.0])
+        ids.append(names.index(cls))
+        npix.append(int(b.get("n_pixels", 0)))
+    truth = Detections2D(np.asarray(xyxy, dtype=np.float64).reshape(-1, 4), np.ones(len(ids)),
+                         np.asarray(ids, dtype=np.int64), tuple(names), None, "truth")
+    return truth, np.asarray(npix, dtype=np.int64)
+
+
+def _class_iou(pred: Detections2D, gt: Detections2D, class_aware: bool) -> np.ndarray:
+    from .detect.nms import box_iou
+
+    iou = box_iou(pred.xyxy, gt.xyxy)
+    if class_aware and iou.size:
+        same = np.asarray(pred.labels, dtype=object)[:, None] == \
+            np.asarray(gt.labels, dtype=object)[None, :]
+        iou = np.where(same, iou, 0.0)
+    return iou
+
+
+def _hungarian(iou: np.ndarray, iou_threshold: float) -> list[tuple[int, int, float]]:
+    if iou.size == 0:
+        return []
+    cost = np.where(iou >= iou_threshold, -iou, 0.0)
+    rows, cols = linear_sum_assignment(cost)
+    return [(int(r), int(c), float(iou[r, c])) for r, c in zip(rows, cols, strict=True)
+            if iou[r, c] >= iou_threshold and iou[r, c] > 0]
+
+
+def match_boxes_2d(
+    pred_xyxy: np.ndarray, gt_xyxy: np.ndarray, iou_threshold: float = 0.5
+) -> list[tuple[int, int, float]]:
+    """One-to-one matches ``(pred_index, gt_index, iou)`` of image boxes, ``iou >= iou_threshold``.
+
+    The Hungarian assignment maximising the total IoU (as :func:`match_boxes`).
+
+    Parameters
+    ----------
+    pred_xyxy : (N, 4) array_like
+        Boxes ``x1, y1, x2, y2``.
+    gt_xyxy : (M, 4) array_like
+        Boxes ``x1, y1, x2, y2``.
+    iou_threshold : float
+        Smallest IoU of a match.
+    """
+    from .detect.nms import box_iou
+
+    return _hungarian(box_iou(pred_xyxy, gt_xyxy), iou_threshold)
+
+
+def _region_ignored(pred: Detections2D, matched: set[int],
+                    regions: np.ndarray | None) -> tuple[int, ...]:
+    """Unmatched predictions with at least half their area inside an ignore region."""
+    if regions is None or not len(pred):
+        return ()
+    r = np.asarray(regions, dtype=np.float64).reshape(-1, 4)
+    if not len(r):
+        return ()
+    lt = np.maximum(pred.xyxy[:, None, :2], r[None, :, :2])
+    rb = np.minimum(pred.xyxy[:, None, 2:], r[None, :, 2:])
+    inter = np.prod(np.clip(rb - lt, 0, None), axis=2).max(axis=1)
+    area = np.prod(pred.xyxy[:, 2:] - pred.xyxy[:, :2], axis=1)
+    inside = inter >= 0.5 * np.maximum(area, 1e-12)
+    return tuple(int(i) for i in np.flatnonzero(inside) if int(i) not in matched)
+
+
+def evaluate_frame_2d(
+    pred: Detections2D,
+    gt: Detections2D,
+    iou_threshold: float = 0.5,
+    class_aware: bool = True,
+    ignore_gt: Sequence[bool] | None = None,
+    ignore_regions: np.ndarray | None = None,
+) -> FrameEval:
+    """Score one image's 2D detections against its true boxes.
+
+    Parameters
+    ----------
+    pred : Detections2D
+        The detections to score (all of them: select by score before).
+    gt : Detections2D
+        The true boxes (:func:`truth_from_boxes_2d`, or KITTI's ``box2d``).
+    iou_threshold : float
+        Smallest IoU of a true positive (0.5: PASCAL VOC, KITTI pedestrians).
+    class_aware : bool
+        Match only boxes of the same class name (default); False matches across classes.
+    ignore_gt : sequence of bool, optional
+        True boxes that count neither as found nor as missed (too small, ...); a detection
+        matched to one is neither a TP nor an FP.
+    ignore_regions : (R, 4) array_like, optional
+        Regions (KITTI's DontCare): an unmatched detection with at least half of its area
+        inside one is neither a TP nor an FP.
+
+    Returns
+    -------
+    FrameEval
+        Indices into ``pred`` and ``gt`` (``tp``, ``fp``, ``fn``, statuses).
+    """
+    matches = _hungarian(_class_iou(pred, gt, class_aware), iou_threshold)
+    ignored = tuple(i for i, flag in enumerate(ignore_gt or ()) if flag)
+    ignored_pred = [p for p, g, _ in matches if g in ignored]
+    ignored_pred += _region_ignored(pred, {p for p, _, _ in matches}, ignore_regions)
+    return FrameEval(len(pred), len(gt), matches, ignored, tuple(ignored_pred))
+
+
+def average_precision(recall: np.ndarray, precision: np.ndarray) -> float:
+    """All-point interpolated average precision (PASCAL VOC 2010+).
+
+    ``AP = sum_i (r_i - r_{i-1}) * max_{r' >= r_i} p(r')`` over the curve's points in
+    order of increasing recall, from recall 0 (the envelope makes the precision
+    monotonic; recall beyond the last point adds nothing). COCO samples the same
+    envelope at 101 recall values instead; the two agree to within about 1%.
+    """
+    r = np.concatenate([[0.0], np.asarray(recall, dtype=np.float64), [1.0]])
+    p = np.concatenate([[0.0], np.asarray(precision, dtype=np.float64), [0.0]])
+    p = np.maximum.accumulate(p[::-1])[::-1]
+    step = np.flatnonzero(r[1:] != r[:-1])
+    return float(np.sum((r[step + 1] - r[step]) * p[step + 1]))
+
+
+def _frame_curve(pred: Detections2D, gt: Detections2D, iou_threshold: float, class_aware: bool,
+                 ignore_gt, regions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """TP and FP counts of one frame at each of its own distinct scores (descending)."""
+    if not len(pred):
+        return np.zeros(0), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    iou = _class_iou(pred, gt, class_aware)
+    ignored = {i for i, flag in enumerate(ignore_gt or ()) if flag}
+    levels = np.unique(pred.scores)[::-1]
+    tp = np.zeros(len(levels), np.int64)
+    fp = np.zeros(len(levels), np.int64)
+    for k, t in enumerate(levels):
+        keep = np.flatnonzero(pred.scores >= t)
+        m = _hungarian(iou[keep], iou_threshold)
+        matched = {int(keep[p]) for p, _, _ in m}
+        tp[k] = sum(1 for _, g, _ in m if g not in ignored)
+        # a match to an ignored box is neither TP nor FP; so is an unmatched box in a region
+        in_region = _region_ignored(pred.select(keep), {p for p, _, _ in m}, regions)
+        fp[k] = len(keep) - len(matched) - len(in_region)
+    return levels, tp, fp
+
+
+def pr_curve_2d(
+    preds: Sequence[Detections2D],
+    gts: Sequence[Detections2D],
+    iou_threshold: float = 0.5,
+    class_aware: bool = True,
+    ignore_gt: Sequence[Sequence[bool] | None] | None = None,
+    ignore_regions: Sequence[np.ndarray | None] | None = None,
+) -> dict:
+    """Precision and recall over the confidence threshold, and the average precision.
+
+    At each distinct score ``t`` of the detections (descending), every frame's detections
+    with ``score >= t`` are matched to its truth by the Hungarian assignment of
+    :func:`evaluate_frame_2d` (the matching is redone at each threshold, so each point
+    of the curve is exactly what :func:`evaluate_2d` reports at that threshold; on images
+    where no detection overlaps two true boxes above the IoU threshold it equals the
+    greedy by-score matching of the VOC / COCO tools).
+
+    Returns
+    -------
+    dict
+        ``{"thresholds", "precision", "recall", "tp", "fp"}`` (arrays, by decreasing
+        threshold), ``"n_gt"`` (true boxes not ignored) and ``"ap"``
+        (:func:`average_precision`, all-point interpolation).
+    """
+    n = len(preds)
+    if len(gts) != n:
+        raise ValueError(f"pr_curve_2d: {n} frames of detections but {len(gts)} of truth")
+    ignore_gt = ignore_gt if ignore_gt is not None else [None] * n
+    ignore_regions = ignore_regions if ignore_regions is not None else [None] * n
+    per = [_frame_curve(p, g, iou_threshold, class_aware, ig, rg)
+           for p, g, ig, rg in zip(preds, gts, ignore_gt, ignore_regions, strict=True)]
+    n_gt = sum(len(g) - sum(bool(x) for x in (ig or ())) for g, ig in zip(gts, ignore_gt,
+                                                                       strict=True))
+    levels = np.unique(np.concatenate([lv for lv, _, _ in per] + [np.zeros(0)]))[::-1]
+    tp = np.zeros(len(levels), np.int64)
+    fp = np.zeros(len(levels), np.int64)
+    for lv, ftp, ffp in per:
+        if not len(lv):
+            continue
+        # a frame's counts at global threshold t: those at its smallest own score >= t
+        k = np.searchsorted(-lv, -levels, side="right") - 1
+        ok = k >= 0
+        tp[ok] += ftp[k[ok]]
+        fp[ok] += ffp[k[ok]]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        precision = np.where(tp + fp > 0, tp / np.maximum(tp + fp, 1), 1.0)
+    recall = tp / n_gt if n_gt else np.zeros(len(levels))
+    ap = average_precision(recall, precision) if n_gt else 0.0
+    return {"thresholds": levels, "precision": precision, "recall": recall, "tp": tp, "fp": fp,
+            "n_gt": int(n_gt), "ap": ap}
+
+
+@dataclass(frozen=True)
+class Eval2D:
+    """2D detections of several images scored against their truth (:func:`evaluate_2d`).
+
+    Attributes
+    ----------
+    frames : list of FrameEval
+        Per image, indices into the detections kept at ``conf`` and into the truth.
+    summary : dict
+        :func:`summarize` over the images (``tp``, ``fp``, ``fn``, ``precision``,
+        ``recall``, ``f1``, ``mean_iou``) plus ``n_pred``, ``n_gt`` and ``ap``.
+    per_class : dict of str to dict
+        The same figures per class name (detections and truth of that class only).
+    curve : dict
+        :func:`pr_curve_2d` of all the detections (before ``conf``).
+    iou_threshold, conf : float
+    class_aware : bool
+    """
+
+    frames: list[FrameEval]
+    summary: dict
+    per_class: dict[str, dict]
+    curve: dict
+    iou_threshold: float
+    conf: float
+    class_aware: bool
+
+    def to_dict(self) -> dict:
+        """JSON-ready figures (no per-frame matches, no curve arrays)."""
+        return {"iou_threshold": self.iou_threshold, "conf": self.conf,
+                "class_aware": self.class_aware, **self.summary,
+                "per_class": self.per_class}
+
+
+def _by_class(d: Detections2D, name: str) -> tuple[Detections2D, np.ndarray]:
+    mask = np.asarray(d.labels, dtype=object) == name if len(d) else np.zeros(0, bool)
+    return d.select(mask), mask
+
+
+def evaluate_2d(
+    preds: Sequence[Detections2D],
+    gts: Sequence[Detections2D],
+    iou_threshold: float = 0.5,
+    conf: float = 0.0,
+    class_aware: bool = True,
+    ignore_gt: Sequence[Sequence[bool] | None] | None = None,
+    ignore_regions: Sequence[np.ndarray | None] | None = None,
+    classes: Sequence[str] | None = None,
+) -> Eval2D:
+    """Score 2D detections of several images: P / R / F1 at ``conf``, per class, PR curve, AP.
+
+    Parameters
+    ----------
+    preds : sequence of Detections2D
+        One per image (every detection; those with ``score > conf`` are scored at the
+        operating point, all of them make the curve).
+    gts : sequence of Detections2D
+        The true boxes of each image (:func:`truth_from_boxes_2d`).
+    iou_threshold : float
+        Smallest IoU of a true positive.
+    conf : float
+        Confidence threshold of the operating point (``score > conf`` kept, as the
+        detectors' ``conf_thres``).
+    class_aware : bool
+        Match only the same class (default) or across classes.
+    ignore_gt : sequence of (sequence of bool or None), optional
+        Per image, true boxes to ignore (see :func:`evaluate_frame_2d`).
+    ignore_regions : sequence of ((R, 4) array or None), optional
+        Per image, regions whose unmatched detections are ignored (KITTI DontCare).
+    classes : sequence of str, optional
+        Classes of ``per_class`` (default: every class name of the truth and the
+        detections, truth first).
+
+    Returns
+    -------
+    Eval2D
+    """
+    n = len(preds)
+    if len(gts) != n:
+        raise ValueError(f"evaluate_2d: {n} frames of detections but {len(gts)} of truth")
+    ignore_gt = list(ignore_gt) if ignore_gt is not None else [None] * n
+    ignore_regions = list(ignore_regions) if ignore_regions is not None else [None] * n
+    kept = [p.select(p.scores > conf) for p in preds]
+    frames = [evaluate_frame_2d(p, g, iou_threshold, class_aware, ig, rg)
+              for p, g, ig, rg in zip(kept, gts, ignore_gt, ignore_regions, strict=True)]
+    curve = pr_curve_2d(preds, gts, iou_threshold, class_aware, ignore_gt, ignore_regions)
+    summary = summarize(frames)
+    summary.update(n_pred=sum(len(p) for p in kept), n_gt=curve["n_gt"], ap=curve["ap"])
+    if classes is None:
+        classes = list(dict.fromkeys([*(lab for g in gts for lab in g.labels),
+                                      *(lab for p in preds for lab in p.labels)]))
+    per_class = {}
+    for name in classes:
+        cp = [_by_class(p, name)[0] for p in preds]
+        cg, cig = [], []
+        for g, ig in zip(gts, ignore_gt, strict=True):
+            sub, mask = _by_class(g, name)
+            cg.append(sub)
+            cig.append(None if ig is None else [bool(x) for x, m in zip(ig, mask, strict=True)
+                                                if m])
+        ck = [p.select(p.scores > conf) for p in cp]
+        fe = [evaluate_frame_2d(p, g, iou_threshold, True, ig, rg)
+              for p, g, ig, rg in zip(ck, cg, cig, ignore_regions, strict=True)]
+        s = summarize(fe)
+        c = pr_curve_2d(cp, cg, iou_threshold, True, cig, ignore_regions)
+        s.update(n_pred=sum(len(p) for p in ck), n_gt=c["n_gt"], ap=c["ap"])
+        per_class[name] = s
+    return Eval2D(frames, summary, per_class, curve, float(iou_threshold), float(conf),
+                  bool(class_aware))
