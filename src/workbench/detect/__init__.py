@@ -10,10 +10,21 @@
   deployed ``vision_msgs/Detection2DArray`` carries them,
 * :class:`SimulatedDetector` / :func:`simulate_detections`: a generated scene's true
   boxes through a noise model (:mod:`workbench.detect.simulated`, source "simulated"),
-* :func:`detect_lanes`: classical lane markings (:mod:`workbench.detect.lanes`).
+* :func:`detect_lanes`: classical lane markings (:mod:`workbench.detect.lanes`),
+* :class:`ColorSegmenter` / :func:`segment_colors`: HSV colour segmentation as
+  all_seaing's node does it, its config files (:func:`read_color_config`,
+  :func:`write_color_config`; :mod:`workbench.detect.color`, source "hsv").
 """
 
 from ..types import Detections2D
+from .color import (
+    ColorConfig,
+    ColorConfigError,
+    ColorSegmenter,
+    read_color_config,
+    segment_colors,
+    write_color_config,
+)
 from .lanes import LaneFit, LaneParams, LaneResult, T_cam_ground_from_lidar, detect_lanes
 from .layouts import LAYOUTS, LayoutError
 from .messages import from_detection_msgs, to_detection_msgs
@@ -26,6 +37,9 @@ __all__ = [
     "LAYOUTS",
     "PRESETS",
     "ClassNamesError",
+    "ColorConfig",
+    "ColorConfigError",
+    "ColorSegmenter",
     "Detections2D",
     "Detector",
     "DetectorNoise",
@@ -44,7 +58,10 @@ __all__ = [
     "from_detection_msgs",
     "nms",
     "read_class_names",
+    "read_color_config",
     "read_image",
+    "segment_colors",
     "simulate_detections",
     "to_detection_msgs",
+    "write_color_config",
 ]
