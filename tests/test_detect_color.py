@@ -333,7 +333,7 @@ def truth_regions(frame: dict, instances: np.ndarray, cls: str) -> tuple[np.ndar
 def test_generated_frames_recall_and_precision(generated):
     seg = ColorSegmenter(derived_ranges())
     assert seg.names == ("box", "person")
-    tp = fp = fn = 0
+    tp = fp = fn = n_frames = 0
     per_class = {c: 0 for c in seg.names}
     for rec in generated:
         gt = json.loads((rec / "ground_truth.json").read_text())
@@ -342,6 +342,7 @@ def test_generated_frames_recall_and_precision(generated):
             inst = cv2.imread(str(rec / frame["instances"]), cv2.IMREAD_UNCHANGED)
             inst = inst.astype(np.int64) - 1  # track_id + 1, 0 for no object
             d = seg.segment(image)
+            n_frames += 1
             for ci, cls in enumerate(seg.names):
                 truth, pixels = truth_regions(frame, inst, cls)
                 counted = pixels >= MIN_VISIBLE_PIXELS
@@ -363,8 +364,10 @@ def test_generated_frames_recall_and_precision(generated):
                         continue
                     fp += 1
     recall, precision = tp / (tp + fn), tp / (tp + fp)
-    print(f"\ncolour segmentation on {len(generated)} x 3 generated frames: {tp} found, {fn} "
+    print(f"\ncolour segmentation on {n_frames} generated frames: {tp} found, {fn} "
           f"missed, {fp} false; recall {recall:.3f}, precision {precision:.3f}; objects "
           f"counted per class {per_class}")
+    assert n_frames == sum(len(json.loads((r / "ground_truth.json").read_text())["frames"])
+                           for r in generated)
     assert per_class["box"] >= 15 and per_class["person"] >= 6  # both classes are tested
     assert recall > 0.9 and precision > 0.9
