@@ -27,6 +27,7 @@ __all__ = [
     "FrameEval",
     "average_precision",
     "evaluate_2d",
+    "evaluate_camera_chain",
     "evaluate_frame_2d",
     "match_boxes_2d",
     "pr_curve_2d",
@@ -641,3 +642,45 @@ def evaluate_2d(
         per_class[name] = s
     return Eval2D(frames, summary, per_class, curve, float(iou_threshold), float(conf),
                   bool(class_aware))
+
+
+def evaluate_camera_chain(
+    recording,
+    frames: Sequence,
+    iou_threshold: float = 0.5,
+    conf: dict[str, float] | None = None,
+    min_pixels: int = 0,
+    class_aware: bool = True,
+) -> dict[str, Eval2D]:
+    """Score the 2D detections of :func:`workbench.pipeline.run_camera_chain` against the truth.
+
+    Parameters
+    ----------
+    recording : workbench.io.recording.Recording
+        A generated recording (``ground_truth.json`` frames with ``"boxes_2d"``).
+    frames : sequence of CameraFrame
+        The camera chain's frames.
+    iou_threshold : float
+        Smallest IoU of a true positive.
+    conf : dict of str to float, optional
+        Confidence threshold per detector name (default 0: every detection).
+    min_pixels : int
+        True boxes with fewer visible pixels are ignored (neither found nor missed).
+    class_aware : bool
+        Match only the same class name.
+
+    Returns
+    -------
+    dict of str to Eval2D
+        One per detector name, in the order of the first frame's detectors.
+    """
+    conf = conf or {}
+    gts, ignores = [], []
+    for f in frames:
+        truth, npix = truth_from_boxes_2d(recording.gt_entry(f.index).get("boxes_2d", []))
+        gts.append(truth)
+        ignores.append([bool(n < min_pixels) for n in npix])
+    names = list(dict.fromkeys(k for f in frames for k in f.detections))
+    return {name: evaluate_2d([f.detections[name] for f in frames], gts, iou_threshold,
+                              conf.get(name, 0.0), class_aware, ignores)
+            for name in names}

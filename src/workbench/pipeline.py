@@ -16,6 +16,12 @@
 notebook recomputes only what a changed parameter affects; every stage's
 compute time is measured with ``time.perf_counter`` (milliseconds).
 
+The camera half (:func:`run_camera_chain`) runs 2D detection on a recording's images:
+the all_seaing colour segmentation (:class:`~workbench.detect.ColorSegmenter`, real
+detections on the images) and, on a generated recording, the simulated detector
+(:class:`~workbench.detect.SimulatedDetector`, the truth through a noise model; its
+output is labelled ``"simulated"`` everywhere).
+
 Examples
 --------
 >>> import numpy as np
@@ -39,15 +45,18 @@ from .lidar.boxes import fit_boxes
 from .lidar.cluster import euclidean_clusters
 from .lidar.filters import crop_box, voxel_grid
 from .lidar.ground import remove_floor
-from .types import Box3D, Cloud
+from .types import Box3D, Cloud, Detections2D
 
 __all__ = [
+    "CameraFrame",
     "ClusterResult",
     "LidarResult",
     "PreprocessResult",
     "cluster_and_fit",
     "preprocess",
+    "run_camera_chain",
     "run_lidar_chain",
+    "sample_color_config",
 ]
 
 #: The floor distance threshold the deployed node fixes in code (metres).
@@ -277,3 +286,121 @@ def run_lidar_chain(cloud: Cloud, pre, clu, *, floor_seed: int | None = 0) -> Li
     """
     pre_result = preprocess(cloud, pre, floor_seed=floor_seed)
     return LidarResult(pre_result, cluster_and_fit(pre_result.cloud, clu))
+
+
+# --- the camera half ------------------------------------------------------------------
+
+
+def sample_color_config():
+    """The colour ranges (and label ids) of the sample scenario's classes ``box`` and ``person``.
+
+    ``resources/sample_color_ranges.yaml`` and ``sample_color_labels.yaml`` (all_seaing's
+    two config files), measured on the rendered images of the generated scene.
+    """
+    from importlib import resources
+
+    from .detect.color import read_color_config
+
+    root = resources.files("workbench") / "resources"
+    return read_color_config(str(root / "sample_color_ranges.yaml"),
+                             str(root / "sample_color_labels.yaml"))
+
+
+@dataclass
+class CameraFrame:
+    """2D detections of one recorded frame's image.
+
+    Attributes
+    ----------
+    index : int
+        Frame index (the cloud's; its ground-truth entry names the image).
+    image : str
+        The image file, relative to the recording.
+    detections : dict of str to Detections2D
+        Per detector name (``"hsv"``, ``"simulated"``, a model file name).
+    simulated : SimulatedFrame or None
+        The simulated detector's link to the truth (track ids of its detections).
+    ms : dict of str to float
+        Compute time per detector (image reading excluded), milliseconds.
+    """
+
+    index: int
+    image: str
+    detections: dict[str, Detections2D]
+    simulated: object = None
+    ms: dict[str, float] = field(default_factory=dict)
+
+
+def _image_of(recording, i: int) -> tuple[np.ndarray, str]:
+    """The image paired with frame ``i`` (its ground-truth entry's ``image``, else image ``i``)."""
+    from .detect.onnx_runner import read_image
+
+    entry = recording.gt_entry(i) if recording.has_ground_truth else {}
+    rel = entry.get("image")
+    if rel:
+        return read_image(recording.root / rel), str(rel)
+    path = recording.image_path(i)
+    return read_image(path), str(path.relative_to(recording.root))
+
+
+def run_camera_chain(
+    recording,
+    *,
+    color_config=None,
+    simulated=None,
+    detector=None,
+    frames=None,
+    progress: bool = False,
+) -> list[CameraFrame]:
+    """Run 2D detectors on every image of a recording.
+
+    Parameters
+    ----------
+    recording : workbench.io.recording.Recording
+        With ``image/`` (and ``ground_truth.json`` ``"boxes_2d"`` for the simulated detector).
+    color_config : ColorConfig or ColorSegmenter, optional
+        Run the colour segmentation (``"hsv"``) with these ranges.
+    simulated : SimulatedDetector, optional
+        Run the simulated detector (``"simulated"``) on the frames' truth.
+    detector : Detector, optional
+        Run an ONNX detector (named by its model file).
+    frames : sequence of int, optional
+        Frame indices (default: every frame).
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    list of CameraFrame
+    """
+    from tqdm.auto import tqdm
+
+    from .detect.color import ColorSegmenter
+
+    seg = None
+    if color_config is not None:
+        seg = color_config if isinstance(color_config, ColorSegmenter) else \
+            ColorSegmenter(color_config, masks=False)
+    idx = list(range(len(recording))) if frames is None else list(frames)
+    out = []
+    for i in tqdm(idx, desc="camera detectors", disable=not progress, unit="frame"):
+        image, rel = _image_of(recording, i)
+        dets: dict[str, Detections2D] = {}
+        ms: dict[str, float] = {}
+        sim = None
+        if seg is not None:
+            t0 = time.perf_counter()
+            dets["hsv"] = seg.segment(image)
+            ms["hsv"] = _ms(t0)
+        if detector is not None:
+            t0 = time.perf_counter()
+            d = detector.detect(image)
+            dets[d.source or "model"] = d
+            ms[d.source or "model"] = _ms(t0)
+        if simulated is not None:
+            t0 = time.perf_counter()
+            sim = simulated.recording(recording, i)
+            dets["simulated"] = sim.detections
+            ms["simulated"] = _ms(t0)
+        out.append(CameraFrame(i, rel, dets, sim, ms))
+    return out

@@ -1,4 +1,10 @@
-"""``workbench demo``: the full LiDAR chain on the sample scenario, scored and exported."""
+"""``workbench demo``: the full LiDAR chain on the sample scenario, scored and exported.
+
+When the recording has a camera (the sample scenario does), 2D detection runs on every
+image beside the LiDAR chain: the colour segmentation with the sample classes' ranges
+(real detections on the rendered images) and the simulated detector (the truth through a
+noise model, labelled simulated), each scored against the true 2D boxes.
+"""
 
 from __future__ import annotations
 
@@ -23,6 +29,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--namespace", default=None, help="robot namespace to read (default: first)")
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder")
     p.add_argument("--iou", type=float, default=0.3, help="BEV IoU threshold of a match")
+    p.add_argument("--iou-2d", type=float, default=0.5,
+                   help="image IoU threshold of a 2D match (camera detections)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the simulated 2D detector")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
     p.set_defaults(func=run)
 
@@ -58,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
     rec = Recording.open(data)
 
     frames, summary = evaluate_chain(rec, pre, clu, iou_threshold=args.iou, progress=progress)
+    camera = _camera_part(rec, pf, args, progress)
 
     out: Path = args.out
     (out / "detections").mkdir(parents=True, exist_ok=True)
@@ -93,6 +103,8 @@ def run(args: argparse.Namespace) -> int:
         "iou_threshold": args.iou,
         **summary,
     }
+    if camera is not None:
+        summary_doc["camera"] = _write_camera(out, rec, camera, args)
     atomic_write_json(out / "summary.json", summary_doc)
 
     stage_names = list(summary["points"])
@@ -110,4 +122,134 @@ def run(args: argparse.Namespace) -> int:
     )
     print("median ms per stage: " + ", ".join(f"{k} {v:.2f}" for k, v in summary["ms"].items()))
     print(f"wrote {out}/summary.json, bev.png, params.yaml, detections/ ({len(frames)} files)")
+    if camera is not None:
+        _print_camera(summary_doc["camera"], out)
     return 0
+
+
+# --- the camera part ------------------------------------------------------------------
+
+
+def _camera_part(rec, pf, args, progress: bool):
+    """Run the 2D detectors on the images (None when the recording has no camera truth)."""
+    from ..detect import SimulatedDetector
+    from ..pipeline import run_camera_chain, sample_color_config
+
+    if rec.n_images == 0 or not rec.has_ground_truth or "boxes_2d" not in rec.gt_entry(0):
+        return None
+    try:
+        v5 = pf.node_params("detectorv5_node", args.namespace)
+        conf = float(v5.conf_thres)
+    except Exception:  # a params file without the node: YOLOv5's default
+        conf = 0.25
+    frames = run_camera_chain(rec, color_config=sample_color_config(),
+                              simulated=SimulatedDetector(seed=args.seed), progress=progress)
+    return frames, {"hsv": 0.0, "simulated": conf}
+
+
+#: What each 2D detector is, as the summary says it.
+_DETECTOR_NOTES = {
+    "hsv": "colour segmentation (all_seaing HSV ranges of the sample classes) on the images",
+    "simulated": "SIMULATED detector: the true 2D boxes through a noise model, not an image "
+                 "detector",
+}
+
+
+def _write_camera(out: Path, rec, camera, args) -> dict:
+    from ..detect import to_detection_msgs
+    from ..detect.simulated import DetectorNoise, write_simulated_mot
+    from ..evaluate import evaluate_camera_chain
+    from ..io.mot import MotTable, write_mot
+
+    frames, conf = camera
+    evals = evaluate_camera_chain(rec, frames, args.iou_2d, conf)
+    doc = {}
+    for name, ev in evals.items():
+        folder = out / "detections_2d" / name
+        folder.mkdir(parents=True, exist_ok=True)
+        for f, fe in zip(frames, ev.frames, strict=True):
+            d = f.detections[name]
+            kept = d.select(d.scores > conf[name])
+            st = rec.gt_entry(f.index).get("image_stamp") or {}
+            stamp = st.get("sec", 0) + st.get("nanosec", 0) * 1e-9 if st else None
+            msg = to_detection_msgs(kept, frame_id="camera", stamp=stamp)
+            msg.update(source=d.source, frame=f.index, image=f.image,
+                       status=fe.pred_status())
+            atomic_write_json(folder / f"frame{f.index:06d}.json", msg)
+        kept_all = [f.detections[name].select(f.detections[name].scores > conf[name])
+                    for f in frames]
+        if name == "simulated":
+            mot = write_simulated_mot(out / "det_simulated.txt",
+                                      [_kept_sim(f.simulated, conf[name]) for f in frames],
+                                      DetectorNoise(), args.seed)
+        else:
+            mot = write_mot(out / f"det_{name}.txt", MotTable.from_detections(kept_all))
+        doc[name] = {"source": frames[0].detections[name].source if frames else name,
+                     "note": _DETECTOR_NOTES.get(name, ""), "mot": str(Path(mot).name),
+                     **ev.to_dict()}
+    _draw_camera(out / "camera.png", rec, frames, evals, conf, args.iou_2d)
+    return doc
+
+
+def _kept_sim(sim, conf: float):
+    """A SimulatedFrame restricted to the detections with ``score > conf``."""
+    from dataclasses import replace
+
+    keep = sim.detections.scores > conf
+    return replace(sim, detections=sim.detections.select(keep), track_ids=sim.track_ids[keep],
+                   true_class_ids=sim.true_class_ids[keep])
+
+
+def _draw_camera(path: Path, rec, frames, evals, conf, iou: float) -> None:
+    import matplotlib.pyplot as plt
+
+    from ..viz.detection import plot_detections
+
+    if not frames:
+        return
+    f = frames[len(frames) // 2]
+    k = frames.index(f)
+    image = _read(rec.root / f.image)
+    fig, axes = plt.subplots(1, len(evals), figsize=(6.4 * len(evals), 5), squeeze=False)
+    for ax, (name, ev) in zip(axes[0], evals.items(), strict=True):
+        d = f.detections[name]
+        kept = d.select(d.scores > conf[name])
+        s = ev.frames[k]
+        title = (f"{'SIMULATED detector' if name == 'simulated' else name}, frame {f.index}: "
+                 f"tp {s.tp}, fp {s.fp}, fn {s.fn} (IoU >= {iou})")
+        plot_detections(image, kept, status=s.pred_status(), truth=_truth(rec, f.index),
+                        truth_status=s.gt_status(), ax=ax, title=title)
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def _read(path: Path):
+    from ..detect.onnx_runner import read_image
+
+    return read_image(path)
+
+
+def _truth(rec, i: int):
+    from ..evaluate import truth_from_boxes_2d
+
+    return truth_from_boxes_2d(rec.gt_entry(i).get("boxes_2d", []))[0]
+
+
+def _print_camera(cam: dict, out: Path) -> None:
+    rows = [["2D detector", "conf >", "detections", "tp", "fp", "fn", "precision", "recall",
+             "F1", "AP"]]
+    for name, s in cam.items():
+        rows.append([name,
+                     f"{s['conf']:.2f}", str(s["n_pred"]), str(s["tp"]), str(s["fp"]),
+                     str(s["fn"]), f"{s['precision']:.3f}", f"{s['recall']:.3f}",
+                     f"{s['f1']:.3f}", f"{s['ap']:.3f}"])
+    print()
+    print(_table(rows))
+    iou = next(iter(cam.values()))["iou_threshold"] if cam else 0.5
+    print(f"camera: 2D boxes scored at image IoU >= {iou} against the true visible boxes; "
+          "'simulated' is the truth through a noise model, not a detector on the images")
+    mots = ", ".join(s["mot"] for s in cam.values())
+    print(f"wrote {out}/camera.png, {mots}, detections_2d/ ({', '.join(cam)})")

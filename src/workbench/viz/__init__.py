@@ -1,4 +1,5 @@
-"""Matplotlib figures: bird's-eye views, parameter sweeps, camera calibration and overlays."""
+"""Matplotlib figures: bird's-eye views, parameter sweeps, camera calibration and overlays,
+2D detections (boxes over images, per-class counts, precision-recall curves)."""
 
 from .bev import STATUS_COLORS, plot_bev, plot_stages, plot_sweep
 from .camera import (
@@ -13,10 +14,22 @@ from .camera import (
     plot_view_errors,
     project_lidar,
 )
+from .detection import (
+    draw_detections,
+    draw_mask,
+    plot_class_counts,
+    plot_detections,
+    plot_pr_curve,
+)
 
 __all__ = [
     "STATUS_COLORS",
     "depth_overlay_image",
+    "draw_detections",
+    "draw_mask",
+    "plot_class_counts",
+    "plot_detections",
+    "plot_pr_curve",
     "plot_bev",
     "plot_corners",
     "plot_coverage",
