@@ -229,6 +229,14 @@ def test_valid_device_spellings():
         "half: half has no effect on device 'cpu' (YOLOv5 uses FP16 on CUDA only)"]
 
 
+def test_nms_threshold_zero_switches_darknet_nms_off():
+    """detector_network.cpp: ``if (nms_threshold > 0.0f) do_nms_sort(...)``."""
+    assert DetectorParams(detection_nms_threshold=0.0).warnings() == [
+        "detection.nms_threshold: 0 switches NMS off in the deployed node (it runs do_nms_sort "
+        "only when nms_threshold > 0)"]
+    assert DetectorParams(detection_nms_threshold=0.01).warnings() == []
+
+
 def test_image_sizes_round_up_as_yolov5_does():
     """check_img_size: make_divisible(x, 32) = ceil(x / 32) * 32, with a logged warning."""
     for size in (600, 641, 1000, 33):

@@ -770,7 +770,10 @@ class DetectorV5Params(NodeParams):
     wrapper and from YOLOv5's own ``check_img_size``, ``non_max_suppression`` and
     ``select_device``): ``imagez_height`` / ``imagez_width`` go through
     ``check_img_size``, which rounds a size up to a multiple of the stride (32) with a
-    logged warning (a warning here too); ``non_max_suppression`` asserts
+    logged warning (a warning here too; in that wrapper the image callback letterboxes
+    to a fixed 640 and these sizes reach only ``check_img_size`` and the warm-up, which
+    the shared reference cannot confirm or rule out for the deployed node);
+    ``non_max_suppression`` asserts
     ``0 <= conf_thres <= 1`` and ``0 <= iou_thres <= 1`` (errors here: the node fails
     on its first image); boxes are kept when their score exceeds ``conf_thres`` and
     NMS drops a box whose IoU with a better one of the same class (any class with
@@ -899,9 +902,13 @@ class DetectorParams(NodeParams):
     paths read-only and without a default: a file without them is an error (the node
     does not start). Its parameter callback refuses a runtime change of either
     threshold outside [0, 1] (values read at start-up are not checked there; out of
-    range is an error here either way). Darknet keeps a box whose class probability is
-    above ``detection.threshold`` and ``do_nms_sort`` drops a box whose IoU with a
-    better one of the same class exceeds ``detection.nms_threshold``. It subscribes to
+    range is an error here either way). Darknet's ``get_network_boxes`` keeps a box
+    whose objectness is above ``detection.threshold`` (class probabilities below it are
+    zeroed) and ``do_nms_sort`` drops a box whose IoU with a better one of the same
+    class exceeds ``detection.nms_threshold``; the node runs NMS only when
+    ``nms_threshold > 0``, so 0 switches NMS off (a warning: in YOLOv5 an ``iou_thres``
+    of 0 suppresses every overlap instead). The class names file must hold exactly as
+    many names as the network has classes, or the node does not start. It subscribes to
     ``~/images`` and publishes ``~/detections`` (not parameters). Defaults are the
     deployed values.
 
@@ -938,8 +945,13 @@ class DetectorParams(NodeParams):
 
     @classmethod
     def _cross_checks(cls, values: Mapping[str, object]) -> list[Issue]:
-        return _empty_path_issues(
+        out = _empty_path_issues(
             values, ("network.config", "network.weights", "network.class_names"), "darknet")
+        if values.get("detection.nms_threshold") == 0.0:
+            out.append(Issue(("detection.nms_threshold",), "0 switches NMS off in the "
+                             "deployed node (it runs do_nms_sort only when nms_threshold > 0)",
+                             "warning"))
+        return out
 
 
 #: Deployed node name -> schema class.
