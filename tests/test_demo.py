@@ -46,6 +46,43 @@ def test_demo_counts_agree_with_the_ground_truth_file(demo_run):
     assert summary["f1"] == pytest.approx(2 * p * r / (p + r))
 
 
+def test_demo_camera_part_against_the_2d_truth(demo_run):
+    _, data, out = demo_run
+    gt = json.loads((data / "ground_truth.json").read_text())
+    cam = json.loads((out / "summary.json").read_text())["camera"]
+    assert set(cam) == {"hsv", "simulated"}
+    assert cam["simulated"]["source"] == "simulated" and "SIMULATED" in cam["simulated"]["note"]
+    assert cam["hsv"]["source"] == "hsv"
+    visible = sum(1 for f in gt["frames"] for b in f["boxes_2d"] if b["box"] is not None)
+    classes = {b["class"] for f in gt["frames"] for b in f["boxes_2d"]}
+    for name, s in cam.items():
+        # every visible true box is found or missed; every kept detection is a TP or an FP
+        assert s["tp"] + s["fn"] == visible == s["n_gt"]
+        files = sorted((out / "detections_2d" / name).glob("frame*.json"))
+        assert len(files) == SAMPLE_SCENARIO["frames"]
+        docs = [json.loads(p.read_text()) for p in files]
+        dets = [d for doc in docs for d in doc["detections"]]
+        assert len(dets) == s["n_pred"] == s["tp"] + s["fp"]
+        status = [st for doc in docs for st in doc["status"]]
+        assert status.count("tp") == s["tp"] and status.count("fp") == s["fp"]
+        assert all(doc["source"] == s["source"] for doc in docs)
+        assert {d["results"][0]["hypothesis"]["class_id"] for d in dets} <= classes
+        assert all(d["results"][0]["hypothesis"]["score"] > s["conf"] for d in dets)
+        rows = (out / s["mot"]).read_text().splitlines()
+        assert len(rows) == s["n_pred"]
+        assert {int(r.split(",")[0]) for r in rows} <= set(range(1, len(files) + 1))
+        assert s["precision"] == pytest.approx(s["tp"] / (s["tp"] + s["fp"]))
+        assert set(s["per_class"]) == classes
+        assert sum(c["tp"] for c in s["per_class"].values()) == s["tp"]
+    assert "simulated" in cam["simulated"]["mot"]
+    side = json.loads((out / "det_simulated.json").read_text())
+    assert side["source"] == "simulated" and len(side["track_ids"]) == cam["simulated"]["n_pred"]
+    # the persons stand apart in the sample's images: colour segmentation finds each one
+    assert cam["hsv"]["per_class"]["person"]["recall"] > 0.9
+    assert cam["simulated"]["recall"] > 0.8 and cam["simulated"]["precision"] > 0.9
+    assert (out / "camera.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 def test_demo_with_a_bad_params_file_fails_cleanly(tmp_path, demo_run, capsys):
     _, data, _ = demo_run
     bad = tmp_path / "bad.yaml"
