@@ -205,7 +205,7 @@ def test_processed_classes_all_or_a_list(ref):
     (DetectorV5Params, "conf_thres", 1.5, "conf_thres: out of range: expected 0..1 score, got 1.5"),
     (DetectorV5Params, "iou_thres", -0.1, "iou_thres: out of range: expected 0..1 IoU, got -0.1"),
     (DetectorV5Params, "max_det", 0, "max_det: out of range: expected >= 1 detections, got 0"),
-    (DetectorV5Params, "imagez_height", 0, "imagez_height: out of range: expected >= 32 px, got 0"),
+    (DetectorV5Params, "imagez_height", 0, "imagez_height: out of range: expected >= 1 px, got 0"),
     (DetectorV5Params, "imagez_width", 640.0, "imagez_width: expected int, got 640.0"),
     (DetectorV5Params, "agnostic_nms", 1, "agnostic_nms: expected bool, got 1"),
     (DetectorV5Params, "device", "gpu", "device: 'gpu' is not a device YOLOv5's select_device"),
@@ -239,7 +239,7 @@ def test_nms_threshold_zero_switches_darknet_nms_off():
 
 def test_image_sizes_round_up_as_yolov5_does():
     """check_img_size: make_divisible(x, 32) = ceil(x / 32) * 32, with a logged warning."""
-    for size in (600, 641, 1000, 33):
+    for size in (600, 641, 1000, 33, 1):
         p = DetectorV5Params(imagez_height=size)
         up = math.ceil(size / 32) * 32
         assert p.warnings() == [f"imagez_height: {size} is not a multiple of YOLOv5's stride "

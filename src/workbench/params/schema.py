@@ -819,10 +819,10 @@ class DetectorV5Params(NodeParams):
     output_det_topic: str = param("preprocess/yolo_detections", help="Output topic of the 2D "
                                   "detections (detection_matcher_node's Detect2D_topic); "
                                   "/detector_node/detections before.")
-    imagez_height: int = param(640, unit="px", min=YOLOV5_STRIDE, step=YOLOV5_STRIDE,
+    imagez_height: int = param(640, unit="px", min=1, step=YOLOV5_STRIDE,
                                help="Inference image height; YOLOv5 rounds it up to a "
                                "multiple of 32.")
-    imagez_width: int = param(640, unit="px", min=YOLOV5_STRIDE, step=YOLOV5_STRIDE,
+    imagez_width: int = param(640, unit="px", min=1, step=YOLOV5_STRIDE,
                               help="Inference image width; YOLOv5 rounds it up to a "
                               "multiple of 32.")
     conf_thres: float = param(0.25, unit="score", min=0.0, max=1.0, step=0.01,
