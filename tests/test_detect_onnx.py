@@ -292,17 +292,23 @@ def test_box_iou_against_scalar_formula():
     assert box_iou(np.zeros((0, 4)), b).shape == (0, 5)
 
 
-@pytest.mark.parametrize("seed,thr", list(itertools.product(range(6), (0.3, 0.5, 0.7))))
-def test_nms_matches_brute_force(seed, thr):
+@pytest.mark.parametrize("seed,thr,n", [(s, t, 60) for s, t in itertools.product(range(6), (0.3, 0.5, 0.7))]
+                         + [(7, 0.5, 700)])  # fmt: skip
+def test_nms_matches_brute_force(seed, thr, n):
+    # n = 700 takes the row-by-row path, 60 the IoU-matrix path
     rng = np.random.default_rng(seed)
-    n = 60
     xy = rng.uniform(0, 100, (n, 2))
     boxes = np.concatenate([xy, xy + rng.uniform(5, 40, (n, 2))], axis=1)
     scores = rng.uniform(0, 1, n).round(2)  # ties happen: the lower index wins
     ids = rng.integers(0, 3, n)
-    assert nms(boxes, scores, thr).tolist() == _nms_brute(boxes, scores, thr)
-    assert nms(boxes, scores, thr, ids).tolist() == _nms_brute(boxes, scores, thr, ids)
-    assert nms(boxes, scores, thr, ids, max_det=4).tolist() == _nms_brute(boxes, scores, thr, ids)[:4]
+    for method in ("opencv", "numpy"):
+        assert nms(boxes, scores, thr, method=method).tolist() == _nms_brute(boxes, scores, thr)
+        assert nms(boxes, scores, thr, ids, method=method).tolist() == _nms_brute(
+            boxes, scores, thr, ids
+        )
+        assert nms(boxes, scores, thr, ids, max_det=4, method=method).tolist() == _nms_brute(
+            boxes, scores, thr, ids
+        )[:4]
 
 
 def test_nms_errors_and_empty():

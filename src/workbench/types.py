@@ -233,7 +233,7 @@ class Detections2D:
         object.__setattr__(self, "xyxy", xyxy)
         object.__setattr__(self, "scores", _as_1d(self.scores, n, "scores", np.float64))
         ids = np.asarray(self.class_ids)
-        if ids.size and not np.all(np.equal(np.mod(ids, 1), 0)):
+        if ids.size and ids.dtype.kind not in "iu" and not np.all(np.equal(np.mod(ids, 1), 0)):
             raise ShapeError("Detections2D.class_ids: expected integer class ids")
         object.__setattr__(self, "class_ids", _as_1d(ids, n, "class_ids", np.int64))
         names = tuple(str(s) for s in self.names)

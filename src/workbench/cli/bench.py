@@ -2,12 +2,15 @@
 
     workbench bench lidar [--repeat 7] [--json] [--out FILE]
     workbench bench calibrate [--repeat 7] [--json] [--out FILE]
+    workbench bench detect [--repeat 50] [--threads N] [--json] [--out FILE]
 
 Prints, per simulated frame (hdl64, mid70) and stage, our median compute
 time, PCL's median reported compute time and their ratio (see
 :mod:`workbench.bench` for exactly what runs on which cloud). ``calibrate`` times the
 intrinsic calibration of OpenCV's 13 chessboard images, detection included, beside bare
-``cv2.findChessboardCorners`` + ``cv2.calibrateCamera`` in the same run.
+``cv2.findChessboardCorners`` + ``cv2.calibrateCamera`` in the same run. ``detect`` times
+YOLOX-Nano on ``dog.jpg`` (preprocess + inference + decode + NMS) beside the bare
+``session.run`` on the prepared tensor, and prints the overhead.
 """
 
 from __future__ import annotations
@@ -26,8 +29,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Benchmark the workbench's stages; medians of repeated runs and the "
         "ratio to the reference measured in the same run.",
     )
-    p.add_argument("target", choices=["lidar", "calibrate"], help="what to benchmark")
-    p.add_argument("--repeat", type=int, default=7, help="runs per stage (default 7)")
+    p.add_argument("target", choices=["lidar", "calibrate", "detect"], help="what to benchmark")
+    p.add_argument("--repeat", type=int, default=None,
+                   help="runs per stage (default 7; 50 for detect)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="detect: onnxruntime threads (default: all cores)")
     p.add_argument("--seed", type=int, default=0, help="simulation seed (default 0)")
     p.add_argument("--no-pcl", action="store_true", help="do not run pcl-tools")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -38,15 +44,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Handler of ``workbench bench``; returns the exit code."""
-    from ..bench import format_calibrate_table, format_table, run_calibrate_bench, run_lidar_bench
+    from ..bench import (
+        format_calibrate_table,
+        format_detect_table,
+        format_table,
+        run_calibrate_bench,
+        run_detect_bench,
+        run_lidar_bench,
+    )
     from ..io.atomic import atomic_write_json
 
-    if args.target == "calibrate":
-        result = run_calibrate_bench(args.repeat, progress=not args.quiet)
+    repeat = args.repeat if args.repeat is not None else (50 if args.target == "detect" else 7)
+    if args.target == "detect":
+        result = run_detect_bench(repeat, progress=not args.quiet, threads=args.threads)
+        table = format_detect_table
+    elif args.target == "calibrate":
+        result = run_calibrate_bench(repeat, progress=not args.quiet)
         table = format_calibrate_table
     else:
         result = run_lidar_bench(
-            args.repeat, seed=args.seed, progress=not args.quiet, use_pcl=not args.no_pcl
+            repeat, seed=args.seed, progress=not args.quiet, use_pcl=not args.no_pcl
         )
         table = format_table
     if args.out:

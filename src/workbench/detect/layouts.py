@@ -21,7 +21,8 @@ Layouts (``A`` = anchors/cells, derived from the input size, ``C`` classes):
 ``yolox``
     ``(N, A, 5 + C)`` raw grid outputs (the official export): ``xy = (xy +
     grid) * stride``, ``wh = exp(wh) * stride``, score = objectness x class
-    (both already sigmoid); ``A = sum(H/s * W/s)``.
+    (both already sigmoid, so only rows with objectness > conf are looked at);
+    ``A = sum(H/s * W/s)``.
 ``darknet``
     YOLOv3/v4 exports of the pytorch-YOLOv4 converter (the common ONNX form
     of darknet models): ``boxes (N, A, 1, 4)`` as ``x1, y1, x2, y2`` divided
@@ -321,15 +322,19 @@ def decode(
         grid, stride = grids.get(input_hw, info.strides, 0.0)
         if len(grid) != len(out):
             raise LayoutError(f"yolox: {len(out)} rows but the grid has {len(grid)} cells")
-        cls = out[:, 5:]
-        scores = out[:, 4] * cls.max(axis=1)
-        idx = _pick(scores, conf)
+        # class scores are sigmoids (<= 1), so score = obj x class <= obj: only the rows
+        # with obj > conf can pass, and the class maximum is taken on those alone
+        idx = _pick(out[:, 4], conf)
+        cls = out[idx, 5:]
+        best = cls.argmax(axis=1)
+        scores = out[idx, 4] * cls[np.arange(len(idx)), best]
+        keep = scores > conf
+        idx, best, scores = idx[keep], best[keep], scores[keep]
         s = stride[idx, None]
         xy = (out[idx, 0:2] + grid[idx]) * s
         wh = np.exp(out[idx, 2:4]) * s
-        best = cls[idx].argmax(axis=1)
         return Candidates(
-            _cxcywh_to_xyxy(np.concatenate([xy, wh], axis=1)), scores[idx].astype(np.float64), best
+            _cxcywh_to_xyxy(np.concatenate([xy, wh], axis=1)), scores.astype(np.float64), best
         )
     if name == "darknet":
         boxes = outputs[info.order[0]][0][:, 0, :]

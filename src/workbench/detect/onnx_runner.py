@@ -161,16 +161,20 @@ def read_image(path: str | Path) -> np.ndarray:
     return img
 
 
-def _session(path: Path, threads: int):
+def _session(path: Path, threads: int, spin: bool = False):
     import onnxruntime as ort
 
-    key = (str(path.resolve()), path.stat().st_mtime_ns, threads)
+    key = (str(path.resolve()), path.stat().st_mtime_ns, threads, spin)
     sess = _SESSIONS.get(key)
     if sess is None:
         so = ort.SessionOptions()
         so.intra_op_num_threads = threads
         so.inter_op_num_threads = 1
         so.log_severity_level = 3
+        # worker threads that spin-wait after a run take the cores from the decode, the
+        # next image's preprocessing and anything else running (measured on 2 shared
+        # cores: session.run 14 ms without spinning, 28-40 ms with)
+        so.add_session_config_entry("session.intra_op.allow_spinning", "1" if spin else "0")
         try:
             sess = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
         except Exception as exc:  # onnxruntime raises its own InvalidProtobuf / Fail types
@@ -223,6 +227,9 @@ class Detector:
     mask_threshold : float
         Segmentation: a pixel is in the mask when ``sigmoid(coeff @ proto)``
         exceeds it.
+    spin : bool
+        Let onnxruntime's threads spin-wait between runs (its default; faster
+        on an idle dedicated machine, much slower on a shared one). Default off.
     """
 
     PRESETS = PRESETS
@@ -243,6 +250,7 @@ class Detector:
         reg_max: int = 7,
         center_offset: float | None = None,
         mask_threshold: float = 0.5,
+        spin: bool = False,
     ) -> None:
         self.model_path = Path(model_path)
         if not self.model_path.is_file():
@@ -259,7 +267,8 @@ class Detector:
         self.center_offset = center_offset
         self.mask_threshold = float(mask_threshold)
         self.threads = max(1, int(threads if threads is not None else (os.cpu_count() or 1)))
-        self.session = _session(self.model_path, self.threads)
+        self.spin = bool(spin)
+        self.session = _session(self.model_path, self.threads, self.spin)
         meta = self.session.get_modelmeta().custom_metadata_map or {}
 
         inp = self.session.get_inputs()
@@ -310,11 +319,13 @@ class Detector:
         self._canvas = np.empty((*self.input_hw, 3), dtype=np.uint8)
         self._blob = np.empty((1, 3, *self.input_hw), dtype=np.float32)
         self._box_key: tuple | None = None
+        self._planes: dict[tuple, list[np.ndarray]] = {}
         self._box: Letterbox | None = None
         pp = self.preprocess
         std = np.asarray(pp.std, dtype=np.float32)
         self._gain = (1.0 / std)[:, None, None]
         self._bias = (-np.asarray(pp.mean, dtype=np.float32) / std)[:, None, None]
+        self._identity = bool(np.all(self._gain == 1) and np.all(self._bias == 0))
 
     # ------------------------------------------------------------------ set-up helpers
     def _names(self, names, meta: dict) -> tuple[str, ...]:
@@ -352,6 +363,7 @@ class Detector:
         new._grids = self._grids
         new._canvas = self._canvas.copy()
         new._blob = self._blob.copy()
+        new._planes = {}
         for key, val in kwargs.items():
             if key not in ("conf", "iou", "agnostic", "max_det", "mask_threshold"):
                 raise WorkbenchError(f"with_thresholds: unknown setting {key!r}")
@@ -384,19 +396,38 @@ class Detector:
                 box = Letterbox(r, r, left, top, nw, nh, (h, w))
             self._canvas[...] = np.uint8(np.clip(round(pp.pad), 0, 255))
             self._box, self._box_key = box, (h, w)
+            self._to_tensor(self._canvas, self._blob[0])  # the padding, once per image size
         box = self._box
-        region = self._canvas[box.top : box.top + box.height, box.left : box.left + box.width]
+        rows = slice(box.top, box.top + box.height)
+        cols = slice(box.left, box.left + box.width)
+        region = self._canvas[rows, cols]
         if (box.height, box.width) == (h, w):
             region[...] = img
         else:
             cv2.resize(img, (box.width, box.height), dst=region, interpolation=cv2.INTER_LINEAR)
-        chw = self._canvas.transpose(2, 0, 1)
-        if pp.rgb:
-            chw = chw[::-1]
-        np.multiply(chw, self._gain, out=self._blob[0])
-        self._blob[0] += self._bias
+        self._to_tensor(region, self._blob[0][:, rows, cols])
         blob = self._blob if self.input_dtype == np.float32 else self._blob.astype(self.input_dtype)
         return blob, box
+
+    def _to_tensor(self, hwc: np.ndarray, chw_out: np.ndarray) -> None:
+        """``(h, w, 3)`` uint8 pixels -> ``(3, h, w)`` float32 values, in place."""
+        import cv2
+
+        # cv2.split into preallocated contiguous planes, then contiguous conversions: faster
+        # than one strided copy (and no fresh 100 kB buffers, with their page faults, per call)
+        shape = hwc.shape[:2]
+        planes = self._planes.get(shape)
+        if planes is None:
+            planes = [np.empty(shape, dtype=np.uint8) for _ in range(3)]
+            self._planes = {shape: planes}
+        cv2.split(hwc, planes)
+        for c, plane in enumerate(planes):
+            k = 2 - c if self.preprocess.rgb else c  # BGR plane c -> tensor channel k
+            if self._identity:
+                np.copyto(chw_out[k], plane, casting="unsafe")
+            else:
+                np.multiply(plane, self._gain[k], out=chw_out[k])
+                chw_out[k] += self._bias[k]
 
     def _run(self, blob: np.ndarray) -> list[np.ndarray]:
         try:
