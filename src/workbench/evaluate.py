@@ -550,6 +550,8 @@ class Eval2D:
         :func:`pr_curve_2d` of all the detections (before ``conf``).
     iou_threshold, conf : float
     class_aware : bool
+    class_curves : dict of str to dict
+        :func:`pr_curve_2d` per class.
     """
 
     frames: list[FrameEval]
@@ -559,6 +561,7 @@ class Eval2D:
     iou_threshold: float
     conf: float
     class_aware: bool
+    class_curves: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         """JSON-ready figures (no per-frame matches, no curve arrays)."""
@@ -581,6 +584,7 @@ def evaluate_2d(
     ignore_gt: Sequence[Sequence[bool] | None] | None = None,
     ignore_regions: Sequence[np.ndarray | None] | None = None,
     classes: Sequence[str] | None = None,
+    curve: bool = True,
 ) -> Eval2D:
     """Score 2D detections of several images: P / R / F1 at ``conf``, per class, PR curve, AP.
 
@@ -605,6 +609,9 @@ def evaluate_2d(
     classes : sequence of str, optional
         Classes of ``per_class`` (default: every class name of the truth and the
         detections, truth first).
+    curve : bool
+        Compute the PR curves and APs (False: only the operating point, e.g. while a
+        confidence slider moves; ``curve`` is then empty and ``ap`` None).
 
     Returns
     -------
@@ -618,13 +625,16 @@ def evaluate_2d(
     kept = [p.select(p.scores > conf) for p in preds]
     frames = [evaluate_frame_2d(p, g, iou_threshold, class_aware, ig, rg)
               for p, g, ig, rg in zip(kept, gts, ignore_gt, ignore_regions, strict=True)]
-    curve = pr_curve_2d(preds, gts, iou_threshold, class_aware, ignore_gt, ignore_regions)
+    n_gt = sum(len(g) - sum(bool(x) for x in (ig or ())) for g, ig in zip(gts, ignore_gt,
+                                                                       strict=True))
+    pr = (pr_curve_2d(preds, gts, iou_threshold, class_aware, ignore_gt, ignore_regions)
+          if curve else {})
     summary = summarize(frames)
-    summary.update(n_pred=sum(len(p) for p in kept), n_gt=curve["n_gt"], ap=curve["ap"])
+    summary.update(n_pred=sum(len(p) for p in kept), n_gt=n_gt, ap=pr.get("ap"))
     if classes is None:
         classes = list(dict.fromkeys([*(lab for g in gts for lab in g.labels),
                                       *(lab for p in preds for lab in p.labels)]))
-    per_class = {}
+    per_class, per_class_curves = {}, {}
     for name in classes:
         cp = [_by_class(p, name)[0] for p in preds]
         cg, cig = [], []
@@ -637,11 +647,16 @@ def evaluate_2d(
         fe = [evaluate_frame_2d(p, g, iou_threshold, True, ig, rg)
               for p, g, ig, rg in zip(ck, cg, cig, ignore_regions, strict=True)]
         s = summarize(fe)
-        c = pr_curve_2d(cp, cg, iou_threshold, True, cig, ignore_regions)
-        s.update(n_pred=sum(len(p) for p in ck), n_gt=c["n_gt"], ap=c["ap"])
+        c = pr_curve_2d(cp, cg, iou_threshold, True, cig, ignore_regions) if curve else {}
+        s.update(n_pred=sum(len(p) for p in ck),
+                 n_gt=sum(len(g) - sum(bool(x) for x in (ig or ())) for g, ig in zip(cg, cig,
+                                                                                  strict=True)),
+                 ap=c.get("ap"))
+        if curve:
+            per_class_curves[name] = c
         per_class[name] = s
-    return Eval2D(frames, summary, per_class, curve, float(iou_threshold), float(conf),
-                  bool(class_aware))
+    return Eval2D(frames, summary, per_class, pr, float(iou_threshold), float(conf),
+                  bool(class_aware), per_class_curves)
 
 
 def evaluate_camera_chain(
