@@ -101,3 +101,15 @@ def test_bad_layout_choice_exits_2(v8_model, image_dir):
     with pytest.raises(SystemExit) as exc:
         main(["detect", "--model", str(v8_model), str(image_dir), "--layout", "nope"])
     assert exc.value.code == 2
+
+
+def test_bench_detect_json(shared_file, tmp_path, capsys):
+    shared_file("detectors/yolox_nano.onnx")
+    out = tmp_path / "bench.json"
+    rc = main(["bench", "detect", "--repeat", "2", "--json", "--quiet", "--out", str(out)])
+    res = json.loads(capsys.readouterr().out)
+    assert rc == 0 and json.loads(out.read_text()) == res
+    t = res["stages"]["total"]
+    assert t["ours_ms"] > 0 and t["bare_ms"] > 0 and res["input"] == [416, 416]
+    assert res["overhead_pct"] == pytest.approx(100 * (t["ours_ms"] / t["bare_ms"] - 1), abs=0.05)
+    assert {"dog", "bicycle"} <= {d["class"] for d in res["detections"]}

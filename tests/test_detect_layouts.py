@@ -230,6 +230,27 @@ def test_nanodet_distribution_bins(tmp_path):
     np.testing.assert_allclose(d.xyxy, [[16, 72, 120, 88]], atol=1e-3)
 
 
+def test_nanodet_plus_single_output(tmp_path):
+    # NanoDet-Plus: one (N, A, C + 32) output over strides 8/16/32/64, priors at (x s, y s)
+    h = w = 320
+    n = cells(h, w, (8, 16, 32, 64))  # 1600 + 400 + 100 + 25
+    out = np.zeros((1, n, 2 + 32), dtype=np.float32)
+    # stride 32, cell row 3, col 6: prior (6 * 32, 3 * 32) = (192, 96)
+    i = 1600 + 400 + 3 * 10 + 6
+    out[0, i, :2] = [0.6, 0.1]
+    side = np.zeros((4, 8), dtype=np.float32)
+    side[:, 1] = 100.0  # every side 1 bin -> 32 px
+    out[0, i, 2:] = side.ravel()
+    path = make_model(tmp_path / "ndp.onnx", [("output", out)], (1, 3, h, w))
+    # (1, 2125, 34) has the shape of YOLOX grid outputs (29 classes): the layout must be given
+    assert Detector(path).layout == "yolox"
+    det = Detector(path, layout="nanodet", names=["a", "b"])
+    assert det.info.strides == (8, 16, 32, 64)
+    d = det.detect(blank(h, w))
+    assert d.labels == ["a"]
+    np.testing.assert_allclose(d.xyxy, [[160, 64, 224, 128]], atol=1e-3)
+
+
 # ------------------------------------------------------------------------------ seg
 def test_yolov8_seg_masks_cropped_to_the_box(tmp_path):
     h, w = 64, 96

@@ -120,13 +120,6 @@ def _compare(dets, ref, names):
     return rows
 
 
-@pytest.fixture(scope="module")
-def coco(request):
-    from workbench.io.shared import shared_data_dir
-
-    return shared_data_dir() / "detectors"
-
-
 def test_yolox_nano_dog(shared_file):
     model = shared_file("detectors/yolox_nano.onnx")
     names = read_class_names(shared_file("detectors/coco.names"))

@@ -5,7 +5,7 @@ import importlib
 import pytest
 
 PUBLIC = {
-    "workbench": ["Cloud", "Box3D", "WorkbenchError", "PCDError", "ParamsError"],
+    "workbench": ["Cloud", "Box3D", "Detections2D", "WorkbenchError", "PCDError", "ParamsError"],
     "workbench.geometry": ["make_transform", "invert_transform", "transform_points", "rot_z",
                            "rpy_to_matrix", "iou_bev", "iou_3d", "box_corners_3d"],
     "workbench.io.pcd": ["read_pcd", "read_pcd_header", "write_pcd"],
@@ -50,6 +50,11 @@ PUBLIC = {
                       "plot_reprojection_residuals", "plot_overlay", "plot_overlay_pair",
                       "depth_overlay_image", "project_lidar"],
     "workbench.cli": ["main"],
+    "workbench.detect": ["Detector", "Detections2D", "nms", "box_iou", "read_class_names",
+                         "read_image", "PRESETS", "LAYOUTS", "Preprocess", "to_detection_msgs",
+                         "from_detection_msgs", "ModelError", "ImageError", "LayoutError",
+                         "ClassNamesError"],
+    "workbench.io.mot": ["read_mot", "write_mot", "MotTable", "MotError"],
     "workbench.camera.boards": ["Board", "BoardDetection", "BoardError", "BOARD_SPEC_FORM"],
     "workbench.camera.intrinsics": ["calibrate_intrinsics", "recalibrate", "IntrinsicsCalibrator",
                                     "IntrinsicsResult", "Coverage", "CalibrationError",

@@ -1,4 +1,6 @@
-"""Benchmark of the LiDAR stages against PCL itself (Debian's ``pcl-tools``).
+"""Benchmarks: the LiDAR stages against PCL itself (Debian's ``pcl-tools``), intrinsic
+calibration against bare OpenCV (:func:`run_calibrate_bench`), the ONNX detector against
+bare ``session.run`` (:func:`run_detect_bench`).
 
 What is measured, per simulated frame (a 64-beam ``hdl64`` revolution of
 about 130k points and a ``mid70`` frame, seed 0, frame 0, written as binary
