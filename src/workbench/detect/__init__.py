@@ -4,7 +4,7 @@
   returns :class:`workbench.types.Detections2D` in original-image pixels
   (layouts in :mod:`workbench.detect.layouts`, preprocessing presets in
   :data:`PRESETS`),
-* :func:`nms` / :func:`box_iou` (vectorised numpy),
+* :func:`nms` (OpenCV's or numpy, the same rule) / :func:`box_iou`,
 * :func:`read_class_names` (``.names`` / ``.txt`` / YAML),
 * :func:`to_detection_msgs` / :func:`from_detection_msgs`: detections as the
   deployed ``vision_msgs/Detection2DArray`` carries them,

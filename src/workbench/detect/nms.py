@@ -1,4 +1,4 @@
-"""Box IoU and non-maximum suppression (vectorised numpy).
+"""Box IoU and non-maximum suppression (OpenCV's ``cv2.dnn.NMSBoxes`` or vectorised numpy).
 
 Boxes are ``(N, 4)`` arrays ``x1, y1, x2, y2`` in continuous pixel
 coordinates (area ``(x2 - x1) * (y2 - y1)``, no ``+1``), as in
