@@ -3,13 +3,18 @@
 :class:`ParamPanel` is the validated panel of one node's parameters that every
 notebook reuses; :class:`LidarTuner` is the LiDAR clustering tuner built on two;
 :class:`IntrinsicsPanel` (notebook 03) and :class:`ExtrinsicsPanel` (notebook 04) are the camera
-calibration panels.
+calibration panels; :class:`DetectionPanel`, :class:`ColorPanel` and :class:`LanePanel` (notebook
+05) tune the 2D detectors.
 """
 
+from .color_panel import ColorPanel
+from .detection_panel import DetectionPanel, Frame2D, Frames2D
 from .extrinsics_panel import ExtrinsicsPanel, PoseOffsets
 from .intrinsics_panel import IntrinsicsPanel
+from .lane_panel import LanePanel
 from .lidar_panel import LidarTuner
 from .widgets import ParamPanel, param_widgets, widget_for
 
-__all__ = ["ExtrinsicsPanel", "IntrinsicsPanel", "LidarTuner", "ParamPanel", "PoseOffsets",
+__all__ = ["ColorPanel", "DetectionPanel", "ExtrinsicsPanel", "Frame2D", "Frames2D",
+           "IntrinsicsPanel", "LanePanel", "LidarTuner", "ParamPanel", "PoseOffsets",
            "param_widgets", "widget_for"]
