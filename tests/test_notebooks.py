@@ -16,6 +16,8 @@ EXPORTS = {
     "04_lidar_camera_extrinsics.ipynb": ["calibration/lidar_camera.yaml",
                                          "calibration/lidar_camera_static_transform.txt",
                                          "calibration/lidar_camera_joint.urdf"],
+    "05_detection_2d.ipynb": ["out/tuned_params.yaml", "out/color_ranges.yaml",
+                              "out/color_label_mappings.yaml", "out/lane_params.yaml"],
 }
 DEFAULT_EXPORTS = ["out/tuned_params.yaml"]
 
