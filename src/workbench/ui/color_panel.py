@@ -108,9 +108,10 @@ class ColorPanel:
         self.frame.observe(lambda _: self.update(frame_only=True), names="value")
         self.export_button.on_click(lambda _: self._on_export())
         controls = w.VBox([self.color, *self.sliders.values(), self.min_area, self.error,
-                           self.metrics, self.status])
-        self.widget = w.VBox([self.frame, w.HBox([controls, w.VBox([self.mask_view,
-                                                                      self.boxes_view])]),
+                           self.metrics, self.status], layout=w.Layout(min_width="400px"))
+        body = w.HBox([controls, w.VBox([self.mask_view, self.boxes_view])],
+                      layout=w.Layout(align_items="flex-start"))
+        self.widget = w.VBox([self.frame, body,
                               w.HBox([self.export_dir, self.export_button]), self.export_status])
         self.widget.add_class("wb-color-panel")
         self.update()

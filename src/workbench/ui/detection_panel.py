@@ -340,8 +340,9 @@ class DetectionPanel:
         self.export_button.on_click(lambda _: self._on_export())
         self.widget = w.VBox([
             self.frame,
-            w.HBox([w.VBox([self.params_panel.widget, self.metrics, self.status]),
-                    self.image_view]),
+            w.HBox([w.VBox([self.params_panel.widget, self.metrics, self.status],
+                           layout=w.Layout(min_width="470px")),
+                    self.image_view], layout=w.Layout(align_items="flex-start")),
             self.curve_view,
             w.HBox([self.export_path, self.export_button]), self.export_status,
         ])

@@ -98,8 +98,10 @@ class LanePanel:
         self.export_button.on_click(lambda _: self._on_export())
         self.widget = w.VBox([
             self.frame,
-            w.HBox([w.VBox([self.params_panel.widget, self.metrics, self.status]),
-                    w.VBox([self.image_view, self.bev_view])]),
+            w.HBox([w.VBox([self.params_panel.widget, self.metrics, self.status],
+                           layout=w.Layout(min_width="470px")),
+                    w.VBox([self.image_view, self.bev_view])],
+                   layout=w.Layout(align_items="flex-start")),
             w.HBox([self.export_path, self.export_button]), self.export_status,
         ])
         self._images: dict[int, np.ndarray] = {}
