@@ -2,7 +2,8 @@
 
 - :mod:`.schema`: one frozen dataclass per deployed node
   (:class:`PclPreprocessingParams`, :class:`ClusteringParams`, :class:`ProjectionParams`,
-  :class:`DetectorV5Params`, :class:`DetectorParams`),
+  :class:`DetectorV5Params`, :class:`DetectorParams`, :class:`DetectionMatcherParams`,
+  :class:`MapLookupParams`),
   its metadata as :class:`ParamSpec` records (:func:`specs`) and validation; the camera of
   ``projection_node`` to and from a :class:`~workbench.camera.CameraModel`.
 - :mod:`.rosyaml`: :class:`ParamsFile`, which reads a params file with ROS 2's
@@ -18,11 +19,14 @@ from .rosyaml import (
     ros_scalar,
 )
 from .schema import (
+    MAP_LOOKUP_THRESHOLD,
     NODE_SCHEMAS,
     ClusteringParams,
+    DetectionMatcherParams,
     DetectorParams,
     DetectorV5Params,
     Issue,
+    MapLookupParams,
     NodeParams,
     ParamSpec,
     PclPreprocessingParams,
@@ -36,11 +40,14 @@ from .schema import (
 )
 
 __all__ = [
+    "MAP_LOOKUP_THRESHOLD",
     "NODE_SCHEMAS",
     "ClusteringParams",
+    "DetectionMatcherParams",
     "DetectorParams",
     "DetectorV5Params",
     "Issue",
+    "MapLookupParams",
     "NodeParams",
     "ParamSpec",
     "ParamsFile",

@@ -43,9 +43,12 @@ if TYPE_CHECKING:
 
 __all__ = [
     "ClusteringParams",
+    "DetectionMatcherParams",
     "DetectorParams",
     "DetectorV5Params",
     "Issue",
+    "MAP_LOOKUP_THRESHOLD",
+    "MapLookupParams",
     "NODE_SCHEMAS",
     "NodeParams",
     "ParamSpec",
@@ -954,6 +957,95 @@ class DetectorParams(NodeParams):
         return out
 
 
+@dataclass(frozen=True)
+class DetectionMatcherParams(NodeParams):
+    """Parameters of ``detection_matcher_node`` (labels from 2D detections onto 3D clusters).
+
+    The node synchronises its three inputs with message_filters' approximate-time policy
+    (``queue_size`` messages per topic, slop ``time_toll`` seconds; see
+    :func:`workbench.fusion.synchronise`), skips a frame whose number of projections is
+    not its number of 3D boxes, and gives each projection the 2D detection of largest IoU
+    among those with IoU >= ``tresh`` (first on ties, not one-to-one; see
+    :func:`workbench.fusion.match_deployed`). ``only_match`` publishes only the matched
+    boxes. Defaults are the deployed values.
+
+    Examples
+    --------
+    >>> p = DetectionMatcherParams()
+    >>> p.tresh, p.time_toll, p.queue_size, p.only_match
+    (0.2, 0.3, 100, False)
+    >>> DetectionMatcherParams(tresh=1.2)
+    Traceback (most recent call last):
+    workbench.errors.ParamsError: tresh: out of range: expected 0..1 IoU, got 1.2
+    """
+
+    node_name: ClassVar[str] = "detection_matcher_node"
+
+    Project2D_topic: str = param("preprocess/projections", help="Input topic of the "
+                                 "projected 3D boxes (projection_node's output).")
+    Detect2D_topic: str = param("preprocess/yolo_detections", help="Input topic of the 2D "
+                                "detections (/detector_node/detections before).")
+    Detect3D_topic: str = param("detection/detections_clusters", help="Input topic of the 3D "
+                                "clusters (clustering_node's output).")
+    Output3D_topic: str = param("detection/matched_detections", help="Output topic of the 3D "
+                                "boxes with the transferred labels.")
+    queue_size: int = param(100, unit="messages", min=1, step=1,
+                            help="Messages kept per input topic by the approximate-time "
+                            "synchroniser (the oldest dropped beyond it).")
+    time_toll: float = param(0.3, unit="s", min=0.0, exclusive_min=True, step=0.01,
+                             help="Slop of the approximate-time synchroniser: the three "
+                             "stamps of a set lie within this many seconds.")
+    tresh: float = param(0.2, unit="IoU", min=0.0, max=1.0, step=0.01,
+                         help="A projection matches a 2D detection when their IoU is >= "
+                         "this (the largest such IoU wins, first on ties).")
+    only_match: bool = param(False, help="Publish only the matched 3D boxes (false: every "
+                             "box, unmatched ones as Unknown).")
+    debug: bool = param(False, help="Verbose logging and debug output.")
+
+    @classmethod
+    def _cross_checks(cls, values: Mapping[str, object]) -> list[Issue]:
+        if values.get("tresh") == 0.0:
+            return [Issue(("tresh",), "0 accepts every overlap, however small (a projection "
+                          "that overlaps no detection still stays unmatched)", "warning")]
+        return []
+
+
+#: ``map_lookup_node``'s fixed occupancy threshold (in its code, not a parameter;
+#: SEMANTICS.md): a box is kept when its mean sampled occupancy is <= 100 * this.
+MAP_LOOKUP_THRESHOLD = 0.2
+
+
+@dataclass(frozen=True)
+class MapLookupParams(NodeParams):
+    """Parameters of ``map_lookup_node`` (3D boxes not explained by the static map).
+
+    For each box the node samples a 5 x 5 grid over its footprint, looks the samples up in
+    the occupancy map of ``map_server`` (0 free, 100 occupied, -1 unknown) and keeps the
+    box as an unknown obstacle when the mean is <= 100 * 0.2; the 0.2 is fixed in the
+    node's code (:data:`MAP_LOOKUP_THRESHOLD`), not a parameter (see
+    :func:`workbench.fusion.map_lookup`). Defaults are the deployed values.
+
+    Examples
+    --------
+    >>> MapLookupParams().output_boxes_topic
+    'detection/unknownObstacles'
+    """
+
+    node_name: ClassVar[str] = "map_lookup_node"
+
+    input_topic: str = param("detection/detections_clusters", help="Input topic of the 3D "
+                             "boxes.")
+    output_boxes_topic: str = param("detection/unknownObstacles", help="Output topic of the "
+                                    "boxes kept as unknown obstacles.")
+    output_map_topic: str = param("detection/ObstacleMap", help="Output topic of the "
+                                  "obstacle map.")
+    synchronised: bool = param(False, help="Synchronise the boxes with the map messages "
+                               "(false: use the latest map).")
+    map_server: str = param("map_server/map", help="Topic of the static occupancy map "
+                            "(nav2 map_server).")
+    debug: bool = param(False, help="Verbose logging and debug output.")
+
+
 #: Deployed node name -> schema class.
 NODE_SCHEMAS: dict[str, type[NodeParams]] = {
     "pcl_preprocessing_node": PclPreprocessingParams,
@@ -961,6 +1053,8 @@ NODE_SCHEMAS: dict[str, type[NodeParams]] = {
     "projection_node": ProjectionParams,
     "detector_node": DetectorParams,
     "detectorv5_node": DetectorV5Params,
+    "detection_matcher_node": DetectionMatcherParams,
+    "map_lookup_node": MapLookupParams,
 }
 
 

@@ -1,0 +1,59 @@
+"""Fusion of the LiDAR and the camera: 3D boxes projected into the image, matched to 2D detections.
+
+- :mod:`.projection`: ``projection_node`` exactly (:func:`project_boxes_deployed`) and a
+  corrected projection (:func:`project_boxes`), both giving :class:`Projections2D`.
+- :mod:`.matching`: the deployed IoU matcher, a one-to-one Hungarian matcher, per-class
+  thresholds, IoU variants and the label transfer onto the 3D boxes.
+- :mod:`.sync`: the approximate-time synchronisation of ``detection_matcher_node``'s three
+  streams on recorded timestamps.
+- :mod:`.map_lookup`: ``map_lookup_node`` on a nav2 occupancy map.
+- :mod:`.frustum`: all_seaing's frustum association (LiDAR points inside each 2D box or
+  mask, clustered, the best cluster boxed and labelled; optional colour refinement) and
+  the merge of several cameras' obstacles in the robot frame.
+"""
+
+from .frustum import (
+    FrustumAssociation,
+    frustum_associate,
+    frustum_association,
+    merge_cameras,
+    transform_box,
+)
+from .matching import (
+    IOU_KINDS,
+    MatcherFrame,
+    Matches,
+    detection_matcher,
+    iou_matrix,
+    match_deployed,
+    match_hungarian,
+    transfer_labels,
+)
+from .projection import (
+    BOX_EDGES,
+    T_OPTICAL_BODY,
+    Projections2D,
+    project_boxes,
+    project_boxes_deployed,
+)
+
+__all__ = [
+    "BOX_EDGES",
+    "FrustumAssociation",
+    "IOU_KINDS",
+    "MatcherFrame",
+    "Matches",
+    "Projections2D",
+    "T_OPTICAL_BODY",
+    "detection_matcher",
+    "frustum_associate",
+    "frustum_association",
+    "iou_matrix",
+    "match_deployed",
+    "match_hungarian",
+    "merge_cameras",
+    "project_boxes",
+    "project_boxes_deployed",
+    "transfer_labels",
+    "transform_box",
+]
