@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from workbench.errors import WorkbenchError
 from workbench.evaluate import (
     average_precision,
     evaluate_2d,
@@ -113,5 +114,7 @@ def test_truth_from_boxes_2d_inclusive_indices_and_empty():
     assert t.labels == ["box", "person"] and npx.tolist() == [3000, 1] and t.source == "truth"
     empty = evaluate_2d([Detections2D.empty(NAMES)], [Detections2D.empty(NAMES)])
     assert empty.summary["tp"] == 0 and empty.summary["ap"] == 0.0
-    with pytest.raises(Exception, match="boxes_2d\\[0\\].box"):
+    with pytest.raises(WorkbenchError, match="boxes_2d\\[0\\].box"):
         truth_from_boxes_2d([{"class": "box", "box": [5, 5, 1, 1]}])
+    with pytest.raises(WorkbenchError, match="2 frames of detections but 1 of truth"):
+        evaluate_2d([PRED, PRED], [GT])

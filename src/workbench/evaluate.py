@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from .errors import ShapeError
 from .geometry import iou_bev
 from .types import Box3D, Detections2D
 
@@ -327,7 +328,6 @@ def truth_from_boxes_2d(
     n_pixels : (N,) int64 ndarray
         Visible pixels of each kept box (to ignore tiny objects).
     """
-    from .errors import ShapeError
 
     names = list(names) if names is not None else []
     xyxy, ids, npix = [], [], []
@@ -507,7 +507,7 @@ def pr_curve_2d(
     """
     n = len(preds)
     if len(gts) != n:
-        raise ValueError(f"pr_curve_2d: {n} frames of detections but {len(gts)} of truth")
+        raise ShapeError(f"pr_curve_2d: {n} frames of detections but {len(gts)} of truth")
     ignore_gt = ignore_gt if ignore_gt is not None else [None] * n
     ignore_regions = ignore_regions if ignore_regions is not None else [None] * n
     per = [_frame_curve(p, g, iou_threshold, class_aware, ig, rg)
@@ -619,7 +619,7 @@ def evaluate_2d(
     """
     n = len(preds)
     if len(gts) != n:
-        raise ValueError(f"evaluate_2d: {n} frames of detections but {len(gts)} of truth")
+        raise ShapeError(f"evaluate_2d: {n} frames of detections but {len(gts)} of truth")
     ignore_gt = list(ignore_gt) if ignore_gt is not None else [None] * n
     ignore_regions = list(ignore_regions) if ignore_regions is not None else [None] * n
     kept = [p.select(p.scores > conf) for p in preds]
