@@ -70,6 +70,9 @@ PUBLIC = {
     "workbench.io.extrinsics": ["static_transform_line", "T_cam_lidar_from_static_transform",
                                 "urdf_joint", "write_extrinsics_yaml", "read_correspondences",
                                 "export_extrinsics"],
+    "workbench.fusion.frustum": ["frustum_associate", "frustum_association",
+                                 "FrustumAssociation", "merge_cameras", "transform_box",
+                                 "CHOOSE_RULES", "SHARED_RULES"],
 }
 
 
