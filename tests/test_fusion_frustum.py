@@ -102,6 +102,19 @@ def test_most_central_picks_the_cluster_at_the_box_centre():
     assert central.n_clusters[0] == 2
 
 
+def test_oriented_box_of_the_chosen_cluster():
+    g = block(0.0, 0.0, 0.0, 10, 3, 3)                    # 0.9 x 0.2 x 0.2 m slab
+    c, s = math.cos(math.radians(30)), math.sin(math.radians(30))
+    pts = g @ np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]]) + [6.0, -0.3, -0.1]
+    (b,) = frustum_associate(pts, dets([pixel_box(pts)]), CAM, T_CL, obb=True, step=5)
+    np.testing.assert_allclose(np.sort(b.size[:2]), [0.2, 0.9], atol=1e-9)
+    centre = np.array([0.45, 0.1, 0.1]) @ np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]])
+    true = Box3D(centre + [6.0, -0.3, -0.1], [0.9, 0.2, 0.2], math.radians(30))  # the slab
+    assert iou_bev(b, true) > 1 - 1e-6
+    (a,) = frustum_associate(pts, dets([pixel_box(pts)]), CAM, T_CL)
+    assert a.yaw == 0.0 and a.size[0] * a.size[1] > b.size[0] * b.size[1] + 0.1
+
+
 def test_points_behind_the_camera_and_nan_points_are_ignored(scene):
     pts, obj, _, box = scene
     behind = pts[obj] * [-1, 1, 1]   # mirrored: a naive x/z division lands them in the box

@@ -182,7 +182,8 @@ def frustum_association(
         not applied to masks.
     shared : {"all", "nearest_center"}
         A point inside several boxes/masks goes to all of them (the node) or only to
-        the detection whose box centre is nearest to its pixel.
+        the detection whose centre (box centre; mask centroid with masks) is nearest
+        to its pixel.
     cluster_tolerance : float
         Euclidean clustering distance, metres (the node's ``clustering_distance``).
     min_points, max_points : int
