@@ -424,3 +424,42 @@ def test_merged_obstacles_overlap_their_single_camera_boxes(recordings):
         a, b = bf[tf.index(tid)], bl[tl.index(tid)]
         m = [x for x in merged if x.track_id == 2 and iou_bev(x, a) > 0 and iou_bev(x, b) > 0]
         assert len(m) == 1
+
+
+def test_simulated_detector_colour_refinement_drops_background_boxes(recordings):
+    """Noisy 2D detections (misses, jitter, false positives): the colour keeps precision.
+
+    Objects the detector missed, or with fewer than 20 LiDAR points, are ignored: this
+    scores the association, not the detector.
+    """
+    from workbench.detect.simulated import DetectorNoise, SimulatedDetector
+    from workbench.io.calibration import read_camera_info
+    from workbench.io.recording import Recording
+    from workbench.lidar import remove_floor
+
+    rec = Recording.open(recordings[0])
+    cam = read_camera_info(rec.camera_path)
+    T = np.array(rec.meta["camera"]["T_cam_lidar"])
+    det = SimulatedDetector(DetectorNoise(fp_rate=2.0), seed=3)
+    result = {}
+    for name, colour in (("plain", None), ("colour", _ranges())):
+        evs, n_fp_dets = [], 0
+        for i in range(len(rec)):
+            cloud = rec.cloud(i)
+            keep, _ = remove_floor(cloud.points, 0.1, seed=0)
+            sim = det.recording(rec, i)
+            n_fp_dets += int(sim.is_fp.sum())
+            boxes = frustum_associate(cloud.select(keep), sim.detections, cam, T,
+                                      color_ranges=colour, image=rec.image(i))
+            gt, n_pts = rec.ground_truth(i), rec.gt_points(i)
+            ignore = [n < MIN_POINTS_GT or not d for n, d in
+                      zip(n_pts, sim.detected, strict=True)]
+            evs.append(evaluate_frame(boxes, gt, 0.1, ignore))
+        result[name] = summarize(evs)
+        s = result[name]
+        print(f"\nsimulated detector ({n_fp_dets} false-positive 2D boxes), {name}: recall "
+              f"{s['recall']:.3f} precision {s['precision']:.3f} (tp {s['tp']} fp {s['fp']} "
+              f"fn {s['fn']})")
+    assert n_fp_dets >= 3
+    assert result["colour"]["fp"] < result["plain"]["fp"]
+    assert result["colour"]["recall"] >= 0.8
