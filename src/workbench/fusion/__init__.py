@@ -19,6 +19,7 @@ from .frustum import (
     merge_cameras,
     transform_box,
 )
+from .map_lookup import MapLookup, footprint_samples, map_lookup, unknown_obstacles
 from .matching import (
     IOU_KINDS,
     MatcherFrame,
@@ -36,24 +37,32 @@ from .projection import (
     project_boxes,
     project_boxes_deployed,
 )
+from .sync import MATCHER_STREAMS, SyncResult, synchronise
 
 __all__ = [
     "BOX_EDGES",
     "FrustumAssociation",
     "IOU_KINDS",
+    "MATCHER_STREAMS",
+    "MapLookup",
     "MatcherFrame",
     "Matches",
     "Projections2D",
+    "SyncResult",
     "T_OPTICAL_BODY",
     "detection_matcher",
+    "footprint_samples",
     "frustum_associate",
     "frustum_association",
     "iou_matrix",
+    "map_lookup",
     "match_deployed",
     "match_hungarian",
     "merge_cameras",
     "project_boxes",
     "project_boxes_deployed",
+    "synchronise",
     "transfer_labels",
     "transform_box",
+    "unknown_obstacles",
 ]
