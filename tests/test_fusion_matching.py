@@ -193,3 +193,29 @@ def test_invalid_projections_never_match():
     d = dets([[0, 0, 10, 10]], ["car"])
     assert match_deployed(p, d).det_index.tolist() == [0, -1]
     assert match_hungarian(p, d).det_index.tolist() == [0, -1]
+
+
+def test_bench_reference_loop_agrees_with_the_vectorised_chain():
+    from workbench.bench import _fusion_frame, _fusion_loop_reference
+    from workbench.fusion import project_boxes_deployed
+
+    for seed in range(3):
+        bx, cam, T, d = _fusion_frame(30, 25, seed)
+        m = match_deployed(project_boxes_deployed(bx, cam, T), d, 0.3)
+        assert m.det_index.tolist() == _fusion_loop_reference(bx, cam, T, d.xyxy, 0.3)
+        assert m.matched.sum() > 10
+
+
+def test_bench_fusion_json(tmp_path, capsys):
+    import json
+
+    from workbench.cli import main
+
+    out = tmp_path / "bench.json"
+    assert main(["bench", "fusion", "--repeat", "2", "--json", "--quiet", "--out", str(out)]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed == json.loads(out.read_text())
+    assert printed["boxes"] == 50 and printed["detections"] == 50 and printed["agree"] is True
+    d = printed["stages"]["deployed"]
+    assert d["ours_ms"] > 0 and d["loop_ms"] > 0
+    assert main(["bench", "fusion", "--repeat", "0", "--quiet"]) == 2

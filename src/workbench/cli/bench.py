@@ -3,6 +3,7 @@
     workbench bench lidar [--repeat 7] [--json] [--out FILE]
     workbench bench calibrate [--repeat 7] [--json] [--out FILE]
     workbench bench detect [--repeat 50] [--threads N] [--json] [--out FILE]
+    workbench bench fusion [--repeat 100] [--seed 0] [--json] [--out FILE]
 
 Prints, per simulated frame (hdl64, mid70) and stage, our median compute
 time, PCL's median reported compute time and their ratio (see
@@ -10,7 +11,9 @@ time, PCL's median reported compute time and their ratio (see
 intrinsic calibration of OpenCV's 13 chessboard images, detection included, beside bare
 ``cv2.findChessboardCorners`` + ``cv2.calibrateCamera`` in the same run. ``detect`` times
 YOLOX-Nano on ``dog.jpg`` (preprocess + inference + decode + NMS) beside the bare
-``session.run`` on the prepared tensor, and prints the overhead.
+``session.run`` on the prepared tensor, and prints the overhead. ``fusion`` times the
+deployed projection + matcher on a frame of 50 clusters and 50 detections beside the same
+steps as a per-pair Python loop, and the corrected projection + Hungarian matcher.
 """
 
 from __future__ import annotations
@@ -29,9 +32,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Benchmark the workbench's stages; medians of repeated runs and the "
         "ratio to the reference measured in the same run.",
     )
-    p.add_argument("target", choices=["lidar", "calibrate", "detect"], help="what to benchmark")
+    p.add_argument("target", choices=["lidar", "calibrate", "detect", "fusion"], help="what to benchmark")
     p.add_argument("--repeat", type=int, default=None,
-                   help="runs per stage (default 7; 50 for detect)")
+                   help="runs per stage (default 7; 50 for detect, 100 for fusion)")
     p.add_argument("--threads", type=int, default=None,
                    help="detect: onnxruntime threads (default: all cores)")
     p.add_argument("--seed", type=int, default=0, help="simulation seed (default 0)")
@@ -47,15 +50,21 @@ def run(args: argparse.Namespace) -> int:
     from ..bench import (
         format_calibrate_table,
         format_detect_table,
+        format_fusion_table,
         format_table,
         run_calibrate_bench,
         run_detect_bench,
+        run_fusion_bench,
         run_lidar_bench,
     )
     from ..io.atomic import atomic_write_json
 
-    repeat = args.repeat if args.repeat is not None else (50 if args.target == "detect" else 7)
-    if args.target == "detect":
+    default = {"detect": 50, "fusion": 100}.get(args.target, 7)
+    repeat = args.repeat if args.repeat is not None else default
+    if args.target == "fusion":
+        result = run_fusion_bench(repeat, seed=args.seed, progress=not args.quiet)
+        table = format_fusion_table
+    elif args.target == "detect":
         result = run_detect_bench(repeat, progress=not args.quiet, threads=args.threads)
         table = format_detect_table
     elif args.target == "calibrate":

@@ -263,8 +263,9 @@ def project_boxes_deployed(
     corners = c_cam[:, None, :] + off_opt  # (N, 8, 3)
     with np.errstate(invalid="ignore"):
         behind = (c_cam[:, 2] <= 0) | (corners[..., 2] <= 0).any(axis=1)
-    uv_c = _pixels_no_check(camera, c_cam) if n else np.zeros((0, 2))
-    uv = _pixels_no_check(camera, corners) if n else np.zeros((0, 8, 2))
+    # centre and corners through one projection call: (N, 9, 3), the centre first
+    both = _pixels_no_check(camera, np.concatenate([c_cam[:, None, :], corners], axis=1))
+    uv_c, uv = both[:, 0], both[:, 1:]
     with np.errstate(invalid="ignore"):
         lo = np.floor(uv.min(axis=1))
         hi = np.floor(uv.max(axis=1)) + 1.0  # x + width with width = floor(max) - floor(min) + 1
