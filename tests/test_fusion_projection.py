@@ -164,3 +164,22 @@ def test_corrected_projection_drops_boxes_outside_the_image_and_matches_opencv()
     uv, _ = cv2.projectPoints(np.array(pts), np.zeros(3), np.zeros(3), K_DEP, D_DEP)
     uv = uv.reshape(-1, 2)
     np.testing.assert_allclose(p.xyxy[0], [*uv.min(0), *uv.max(0)], atol=1e-6)
+
+
+@pytest.mark.parametrize("frame", ["000000", "000001", "000002"])
+def test_kitti_label_boxes_land_on_the_kitti_2d_labels(shared_file, frame):
+    from workbench.fusion import iou_matrix
+    from workbench.io.kitti import read_kitti_frame
+
+    root = shared_file(f"kitti/training/label_2/{frame}.txt").parents[1]
+    f = read_kitti_frame(root, frame)
+    objs = [o for o in f.objects if o.box3d is not None]
+    truth = np.array([o.box2d for o in objs], float)
+    c = project_boxes([o.box3d for o in objs], f.camera, f.T_cam_lidar)
+    assert c.box_index.tolist() == list(range(len(objs)))  # all labelled objects are in view
+    iou = np.diag(iou_matrix(c.xyxy, truth))
+    d = project_boxes_deployed([o.box3d for o in objs], f.camera, f.T_cam_lidar)
+    iou_dep = np.diag(iou_matrix(d.xyxy, truth))
+    print(f"KITTI {frame}: corrected mean IoU {iou.mean():.3f}, deployed {iou_dep.mean():.3f}")
+    assert iou.min() > 0.85  # KITTI's 2D labels are the image extents of the 3D boxes
+    assert iou.mean() >= iou_dep.mean()
