@@ -47,7 +47,14 @@ PUBLIC = {
                                "T_cam_ground_from_lidar", "ground_homography", "bev_maps",
                                "lateral_errors", "draw_lanes"],
     "workbench.pipeline": ["preprocess", "cluster_and_fit", "run_lidar_chain", "run_camera_chain",
-                           "CameraFrame", "sample_color_config"],
+                           "CameraFrame", "sample_color_config", "FusionFrame", "fuse",
+                           "run_fusion_chain", "run_kitti_fusion", "kitti_chain_params",
+                           "kitti_params_path", "crop_to_camera", "points_in_boxes",
+                           "recording_camera", "KITTI_LABEL_MAP"],
+    "workbench.fusion.evaluate": ["cluster_truth", "score_labels", "label_frame",
+                                  "summarize_labels", "LabelFrameEval", "FusionCase",
+                                  "sweep_tresh", "best_tresh", "rotate_extrinsic",
+                                  "extrinsic_error_sweep"],
     "workbench.evaluate": ["evaluate_frame", "match_boxes", "summarize", "evaluate_chain",
                            "sweep_clustering", "evaluate_2d", "evaluate_frame_2d",
                            "match_boxes_2d", "pr_curve_2d", "average_precision",
@@ -97,4 +104,5 @@ def test_every_cli_command_is_registered():
     from workbench.cli import build_parser
 
     sub = next(a for a in build_parser()._actions if a.dest == "command")
-    assert set(sub.choices) == {"sim", "lidar", "params", "demo", "calibrate", "detect", "bench"}
+    assert set(sub.choices) == {"sim", "lidar", "params", "demo", "calibrate", "detect", "bench",
+                                "fuse"}

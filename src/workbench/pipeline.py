@@ -48,13 +48,23 @@ from .lidar.ground import remove_floor
 from .types import Box3D, Cloud, Detections2D
 
 __all__ = [
+    "KITTI_LABEL_MAP",
     "CameraFrame",
     "ClusterResult",
+    "FusionFrame",
     "LidarResult",
     "PreprocessResult",
     "cluster_and_fit",
+    "crop_to_camera",
+    "fuse",
+    "kitti_chain_params",
+    "kitti_params_path",
+    "points_in_boxes",
     "preprocess",
+    "recording_camera",
     "run_camera_chain",
+    "run_fusion_chain",
+    "run_kitti_fusion",
     "run_lidar_chain",
     "sample_color_config",
 ]
@@ -403,4 +413,354 @@ def run_camera_chain(
             dets["simulated"] = sim.detections
             ms["simulated"] = _ms(t0)
         out.append(CameraFrame(i, rel, dets, sim, ms))
+    return out
+
+
+# --- the fusion: clusters -> projection -> detections -> matcher ---------------------------
+
+#: COCO detector names -> KITTI label types (label transfer scored against KITTI labels).
+KITTI_LABEL_MAP = {"car": "Car", "person": "Pedestrian", "truck": "Truck", "bicycle": "Cyclist",
+                   "train": "Tram"}
+
+
+@dataclass
+class FusionFrame:
+    """One frame through the fusion chain: clusters, their projection, the matcher per detector.
+
+    Attributes
+    ----------
+    index : int
+        Frame index (recording index, or the KITTI frame number).
+    boxes : list of Box3D
+        The LiDAR chain's clusters (LiDAR frame, ``"Unknown"``).
+    proj : Projections2D
+        Their deployed projection (``projection_node``).
+    detections : dict of str to Detections2D
+        The 2D detections per detector name, confidence-filtered as matched.
+    labelled : dict of str to list of Box3D
+        The matcher's output per detector name (``only_match`` applied).
+    matches : dict of str to Matches or None
+        None when the matcher skipped the frame.
+    skipped : dict of str to str or None
+        Why the matcher skipped the frame.
+    camera : CameraModel
+    T_cam_lidar : (4, 4) ndarray
+    gt : list of Box3D or None
+        Truth boxes (None without truth).
+    visible, ignore_gt : list of bool or None
+        Per truth object: seen in the image; left out of the scores.
+    image : str or None
+        The image file (relative to the recording, or the KITTI path).
+    label_map : dict of str to str
+        Detector label -> truth class (KITTI: COCO -> KITTI names).
+    ms : dict of str to float
+        Compute time of ``lidar``, ``projection`` and ``match_<name>``, milliseconds.
+    """
+
+    index: int
+    boxes: list[Box3D]
+    proj: object
+    detections: dict[str, Detections2D]
+    labelled: dict[str, list[Box3D]]
+    matches: dict[str, object]
+    skipped: dict[str, str | None]
+    camera: object
+    T_cam_lidar: np.ndarray
+    gt: list[Box3D] | None = None
+    visible: list[bool] | None = None
+    ignore_gt: list[bool] | None = None
+    image: str | None = None
+    label_map: dict[str, str] = field(default_factory=dict)
+    ms: dict[str, float] = field(default_factory=dict)
+
+    def case(self, name: str):
+        """The frame as a :class:`~workbench.fusion.evaluate.FusionCase` for detector ``name``."""
+        from .fusion.evaluate import FusionCase
+
+        if self.gt is None:
+            from .errors import DataMissingError
+
+            raise DataMissingError(f"frame {self.index}: no ground truth to score against")
+        return FusionCase(self.boxes, self.detections[name], self.gt, self.camera,
+                          self.T_cam_lidar, self.visible, self.ignore_gt, self.proj,
+                          index=self.index)
+
+    def scores(self, name: str):
+        """:func:`~workbench.fusion.evaluate.label_frame` of detector ``name``'s labels (None
+        without truth; the matcher must have run with ``only_match=False``)."""
+        from .fusion.evaluate import label_frame
+
+        if self.gt is None or self.matches.get(name) is None:
+            return None
+        return label_frame(self.labelled[name], self.gt, visible=self.visible,
+                           ignore_gt=self.ignore_gt, label_map=self.label_map)
+
+
+def fuse(
+    boxes: list[Box3D], camera, T_cam_lidar: np.ndarray, detections: dict[str, Detections2D],
+    *, matcher_params=None, matcher: str = "deployed", iou: str = "iou",
+) -> tuple[object, dict, dict, dict, dict]:
+    """Project clusters as ``projection_node`` does and match them to each detector's boxes.
+
+    Parameters
+    ----------
+    boxes : list of Box3D
+        Clusters in the LiDAR frame.
+    camera : CameraModel
+    T_cam_lidar : (4, 4) array_like
+    detections : dict of str to Detections2D
+        Per detector name.
+    matcher_params : DetectionMatcherParams, optional
+        ``tresh`` and ``only_match`` (default the deployed 0.2 and False).
+    matcher : {"deployed", "hungarian"}
+    iou : {"iou", "iou_x", "iou_y"}
+
+    Returns
+    -------
+    proj, labelled, matches, skipped, ms
+        The projection and, per detector name, the labelled boxes, the Matches (None when
+        skipped), the skip reason and the compute times (milliseconds).
+    """
+    from .fusion import detection_matcher, project_boxes_deployed
+    from .params.schema import DetectionMatcherParams
+
+    params = DetectionMatcherParams() if matcher_params is None else matcher_params
+    t0 = time.perf_counter()
+    proj = project_boxes_deployed(boxes, camera, T_cam_lidar, on_nan="flag")
+    ms = {"projection": _ms(t0)}
+    labelled, matches, skipped = {}, {}, {}
+    for name, d in detections.items():
+        t0 = time.perf_counter()
+        mf = detection_matcher(boxes, proj, d, params=params, matcher=matcher, iou=iou)
+        ms[f"match_{name}"] = _ms(t0)
+        labelled[name], matches[name], skipped[name] = mf.boxes, mf.matches, mf.skipped
+    return proj, labelled, matches, skipped, ms
+
+
+def recording_camera(recording, camera=None, T_cam_lidar=None):
+    """The camera (``camera_info.yaml``) and true ``T_cam_lidar`` of a generated recording."""
+    from .errors import DataMissingError
+    from .io.calibration import read_camera_info
+
+    meta = recording.meta.get("camera") if isinstance(recording.meta, dict) else None
+    if camera is None:
+        if recording.camera_path is None:
+            raise DataMissingError(f"{recording.root}: no camera_info.yaml (a recording with a "
+                                   "camera is needed: workbench sim --camera plumb_bob)")
+        camera = read_camera_info(recording.camera_path)
+    if T_cam_lidar is None:
+        if not isinstance(meta, dict) or "T_cam_lidar" not in meta:
+            raise DataMissingError(f"{recording.root / 'ground_truth.json'}: no camera "
+                                   "T_cam_lidar (simulate the recording with a camera)")
+        T_cam_lidar = np.asarray(meta["T_cam_lidar"], dtype=np.float64)
+    return camera, np.asarray(T_cam_lidar, dtype=np.float64)
+
+
+def run_fusion_chain(
+    recording, pre, clu, *, camera_frames: list[CameraFrame] | None = None,
+    conf: dict[str, float] | None = None, matcher_params=None, matcher: str = "deployed",
+    iou: str = "iou", camera=None, T_cam_lidar=None, frames=None, seed: int = 0,
+    detectors: tuple[str, ...] = ("simulated", "hsv"), min_pixels: int = 0,
+    progress: bool = False,
+) -> list[FusionFrame]:
+    """The full chain on a recording with a camera: clusters -> projection -> detections -> matcher.
+
+    Parameters
+    ----------
+    recording : Recording
+        With ``image/`` and ``camera_info.yaml`` (a generated one has the truth).
+    pre, clu : PclPreprocessingParams, ClusteringParams
+    camera_frames : list of CameraFrame, optional
+        2D detections already run (:func:`run_camera_chain`, same frames); default: run
+        ``detectors`` (``"simulated"`` on the truth boxes, ``"hsv"`` with the sample
+        classes' colour ranges).
+    conf : dict of str to float, optional
+        Keep detections with ``score > conf[name]`` (default 0.25 for ``simulated``, the
+        detector node's ``conf_thres``, 0 for the others).
+    matcher_params : DetectionMatcherParams, optional
+    matcher : {"deployed", "hungarian"}
+    iou : {"iou", "iou_x", "iou_y"}
+    camera, T_cam_lidar : optional
+        Default the recording's ``camera_info.yaml`` and true extrinsic.
+    frames : sequence of int, optional
+    seed : int
+        Seed of the simulated detector.
+    detectors : tuple of str
+        Which detectors to run when ``camera_frames`` is None.
+    min_pixels : int
+        A truth object counts as visible with at least this many pixels in the image.
+    progress : bool
+
+    Returns
+    -------
+    list of FusionFrame
+    """
+    from tqdm.auto import tqdm
+
+    from .detect import SimulatedDetector
+
+    camera, T = recording_camera(recording, camera, T_cam_lidar)
+    idx = list(range(len(recording))) if frames is None else list(frames)
+    if camera_frames is None:
+        camera_frames = run_camera_chain(
+            recording, color_config=sample_color_config() if "hsv" in detectors else None,
+            simulated=SimulatedDetector(seed=seed) if "simulated" in detectors else None,
+            frames=idx, progress=progress)
+    if len(camera_frames) != len(idx):
+        from .errors import ShapeError
+
+        raise ShapeError(f"camera_frames: expected {len(idx)} frames, got {len(camera_frames)}")
+    conf = {"simulated": 0.25, **(conf or {})}
+    out = []
+    for i, cf in tqdm(list(zip(idx, camera_frames, strict=True)), desc="fusion chain",
+                      disable=not progress, unit="frame"):
+        t0 = time.perf_counter()
+        boxes = run_lidar_chain(recording.cloud(i), pre, clu).clusters.boxes
+        lidar_ms = _ms(t0)
+        dets = {name: d.select(d.scores > conf.get(name, 0.0))
+                for name, d in cf.detections.items()}
+        proj, labelled, matches, skipped, ms = fuse(boxes, camera, T, dets,
+                                                    matcher_params=matcher_params,
+                                                    matcher=matcher, iou=iou)
+        gt = visible = None
+        if recording.has_ground_truth:
+            gt = recording.ground_truth(i)
+            entry = recording.gt_entry(i)
+            seen = {int(b["track_id"]) for b in entry.get("boxes_2d", [])
+                    if b.get("box") is not None and int(b.get("n_pixels", 1)) >= min_pixels}
+            visible = [g.track_id in seen for g in gt]
+        out.append(FusionFrame(i, list(boxes), proj, dets, labelled, matches, skipped, camera,
+                               T, gt, visible, None, cf.image, {}, {"lidar": lidar_ms, **ms}))
+    return out
+
+
+def kitti_params_path():
+    """``resources/kitti_fusion_params.yaml``: the fusion chain's params for KITTI (deployed layout)."""
+    from importlib import resources
+    from pathlib import Path
+
+    return Path(str(resources.files("workbench") / "resources" / "kitti_fusion_params.yaml"))
+
+
+def kitti_chain_params():
+    """LiDAR chain params for a KITTI HDL-64E frame (outdoor, 64 beams, ~120k points).
+
+    Read from :func:`kitti_params_path`: ``pcl_preprocessing_node`` crop x 0..50 m,
+    y -25..25 m, z -2.5..1.0 m (the sensor is 1.73 m above the road: the box keeps the
+    road and up to 2.7 m above it), ``detectFloor`` on (the road plane, 0.1 m), voxel
+    0.1 m (the beams are 0.4 deg apart, ~0.15 m at 20 m), ``mapCrop`` / ``enableAgg`` off
+    (one frame, no costmap); ``clustering_node`` tolerance 0.5 m (a car's points are
+    sparser than 0.2 m beyond 15 m), 10 .. 20000 points (a pedestrian at 30 m is a few
+    dozen voxels), OBB with 10 deg steps.
+
+    Returns
+    -------
+    (PclPreprocessingParams, ClusteringParams)
+    """
+    from .params.rosyaml import ParamsFile
+
+    pf = ParamsFile.load(kitti_params_path())
+    return pf.node_params("pcl_preprocessing_node"), pf.node_params("clustering_node")
+
+
+def crop_to_camera(cloud: Cloud, camera, T_cam_lidar: np.ndarray) -> Cloud:
+    """The points in front of the camera that project inside its image (with distortion)."""
+    from .geometry import transform_points
+
+    pts = cloud.points
+    uv, ok = camera.project(transform_points(T_cam_lidar, pts))
+    with np.errstate(invalid="ignore"):
+        inside = ok & (uv[:, 0] >= 0) & (uv[:, 0] < camera.width) & (uv[:, 1] >= 0) & \
+            (uv[:, 1] < camera.height)
+    return cloud.select(inside)
+
+
+def points_in_boxes(points: np.ndarray, boxes: list[Box3D]) -> np.ndarray:
+    """``(len(boxes),)`` number of points inside each (z-rotated) box."""
+    pts = np.asarray(points, dtype=np.float64)[:, :3]
+    out = np.zeros(len(boxes), np.int64)
+    for k, b in enumerate(boxes):
+        d = pts - b.center
+        c, s = np.cos(b.yaw), np.sin(b.yaw)
+        lx, ly = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
+        out[k] = int(((np.abs(lx) <= b.size[0] / 2) & (np.abs(ly) <= b.size[1] / 2)
+                      & (np.abs(d[:, 2]) <= b.size[2] / 2)).sum())
+    return out
+
+
+def run_kitti_fusion(
+    training_dir, frame_ids, *, detector=None, detections: dict | None = None, pre=None,
+    clu=None, matcher_params=None, matcher: str = "deployed", iou: str = "iou",
+    min_points: int = 50, classes: tuple[str, ...] = ("Car", "Pedestrian"),
+    name: str | None = None, progress: bool = False,
+) -> list[FusionFrame]:
+    """The fusion chain on KITTI object frames, with the KITTI labels as truth.
+
+    The velodyne cloud is cropped to image_2's view (:func:`crop_to_camera`), run through
+    the LiDAR chain (:func:`kitti_chain_params` by default), projected with the KITTI calib
+    (``T_cam_lidar``, image_2's camera) and matched to the 2D detections. The truth is the
+    label boxes (DontCare excluded); objects of other types than ``classes`` or with fewer
+    than ``min_points`` velodyne points inside their box are ignored.
+
+    Parameters
+    ----------
+    training_dir : path
+        KITTI ``training/`` (``velodyne``, ``image_2``, ``calib``, ``label_2``).
+    frame_ids : sequence of int or str
+    detector : Detector, optional
+        Run on image_2 (e.g. YOLOX-Nano with the COCO names).
+    detections : dict, optional
+        Detections2D per frame id instead of ``detector``.
+    pre, clu : optional
+        Chain params (default :func:`kitti_chain_params`).
+    matcher_params, matcher, iou
+        See :func:`fuse`.
+    min_points : int
+    classes : tuple of str
+        KITTI types scored.
+    name : str, optional
+        Detector name in the frames (default the detector's source).
+    progress : bool
+
+    Returns
+    -------
+    list of FusionFrame
+        ``label_map`` = :data:`KITTI_LABEL_MAP`.
+    """
+    from tqdm.auto import tqdm
+
+    from .errors import WorkbenchError
+    from .io.kitti import kitti_frame_id, read_kitti_frame
+
+    if detector is None and detections is None:
+        raise WorkbenchError("run_kitti_fusion: give a detector or detections")
+    d_pre, d_clu = kitti_chain_params()
+    pre, clu = pre or d_pre, clu or d_clu
+    out = []
+    for fid in tqdm(list(frame_ids), desc="kitti fusion", disable=not progress, unit="frame"):
+        fr = read_kitti_frame(training_dir, fid)
+        key = kitti_frame_id(fid)
+        t0 = time.perf_counter()
+        cloud = crop_to_camera(fr.cloud, fr.camera, fr.T_cam_lidar)
+        boxes = run_lidar_chain(cloud, pre, clu).clusters.boxes
+        lidar_ms = _ms(t0)
+        if detections is not None:
+            d = detections.get(key, detections.get(fid))
+            if d is None:
+                raise WorkbenchError(f"detections: nothing for KITTI frame {key}")
+        else:
+            d = detector.detect(fr.image)
+        dname = name or d.source or "model"
+        proj, labelled, matches, skipped, ms = fuse(boxes, fr.camera, fr.T_cam_lidar,
+                                                    {dname: d}, matcher_params=matcher_params,
+                                                    matcher=matcher, iou=iou)
+        objs = [o for o in fr.objects if o.box3d is not None]
+        gt = [o.box3d for o in objs]
+        npts = points_in_boxes(fr.cloud.points, gt)
+        ignore = [o.type not in classes or int(n) < min_points for o, n in zip(objs, npts,
+                                                                               strict=True)]
+        out.append(FusionFrame(int(key), list(boxes), proj, {dname: d}, labelled, matches,
+                               skipped, fr.camera, fr.T_cam_lidar, gt, [True] * len(gt),
+                               ignore, f"image_2/{key}.png", dict(KITTI_LABEL_MAP),
+                               {"lidar": lidar_ms, **ms}))
     return out

@@ -16,7 +16,7 @@ import sys
 from ..errors import WorkbenchError
 
 # sub-command modules, in the order they appear in --help
-COMMANDS = ["sim", "lidar", "params", "demo", "calibrate", "detect", "bench"]
+COMMANDS = ["sim", "lidar", "params", "demo", "calibrate", "detect", "bench", "fuse"]
 
 
 def build_parser() -> argparse.ArgumentParser:

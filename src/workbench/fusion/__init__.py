@@ -7,11 +7,25 @@
 - :mod:`.sync`: the approximate-time synchronisation of ``detection_matcher_node``'s three
   streams on recorded timestamps.
 - :mod:`.map_lookup`: ``map_lookup_node`` on a nav2 occupancy map.
+- :mod:`.evaluate`: the label transfer scored against ground truth (precision, recall, F1,
+  the confusion matrix), sweeps over ``tresh`` and over an extrinsic error.
 - :mod:`.frustum`: all_seaing's frustum association (LiDAR points inside each 2D box or
   mask, clustered, the best cluster boxed and labelled; optional colour refinement) and
   the merge of several cameras' obstacles in the robot frame.
 """
 
+from .evaluate import (
+    FusionCase,
+    LabelFrameEval,
+    best_tresh,
+    cluster_truth,
+    extrinsic_error_sweep,
+    label_frame,
+    rotate_extrinsic,
+    score_labels,
+    summarize_labels,
+    sweep_tresh,
+)
 from .frustum import (
     FrustumAssociation,
     frustum_associate,
@@ -42,6 +56,8 @@ from .sync import MATCHER_STREAMS, SyncResult, synchronise
 __all__ = [
     "BOX_EDGES",
     "FrustumAssociation",
+    "FusionCase",
+    "LabelFrameEval",
     "IOU_KINDS",
     "MATCHER_STREAMS",
     "MapLookup",
@@ -50,17 +66,25 @@ __all__ = [
     "Projections2D",
     "SyncResult",
     "T_OPTICAL_BODY",
+    "best_tresh",
+    "cluster_truth",
     "detection_matcher",
+    "extrinsic_error_sweep",
     "footprint_samples",
     "frustum_associate",
     "frustum_association",
     "iou_matrix",
+    "label_frame",
     "map_lookup",
     "match_deployed",
     "match_hungarian",
     "merge_cameras",
     "project_boxes",
     "project_boxes_deployed",
+    "rotate_extrinsic",
+    "score_labels",
+    "summarize_labels",
+    "sweep_tresh",
     "synchronise",
     "transfer_labels",
     "transform_box",
