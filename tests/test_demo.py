@@ -83,6 +83,42 @@ def test_demo_camera_part_against_the_2d_truth(demo_run):
     assert (out / "camera.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_demo_fusion_part_against_the_truth(demo_run):
+    """Projection + matching: labelled obstacles scored against the truth classes."""
+    _, data, out = demo_run
+    gt = json.loads((data / "ground_truth.json").read_text())
+    fus = json.loads((out / "summary.json").read_text())["fusion"]
+    assert fus["matcher"] == "deployed" and fus["tresh"] == 0.2  # the sample params' tresh
+    classes = set(gt["classes"])
+    visible = sum(1 for f in gt["frames"] for b in f["boxes_2d"] if b["box"] is not None)
+    files = sorted((out / "fused").glob("frame*.json"))
+    assert len(files) == SAMPLE_SCENARIO["frames"]
+    docs = [json.loads(p.read_text()) for p in files]
+    n_clusters = [len(json.loads((out / "detections" / p.name).read_text())["boxes"])
+                  for p in files]
+    for name in ("simulated", "hsv"):
+        s = fus[name]
+        assert s["source"] == name and s["n_visible"] == visible
+        boxes = [b for doc in docs for b in doc["labelled"][name]]
+        assert [len(doc["labelled"][name]) for doc in docs] == n_clusters
+        assert {b["label"] for b in boxes} <= classes | {"Unknown"}
+        st = [b["status"] for b in boxes]
+        assert st.count("tp") == s["tp"] and s["tp"] + s["fn"] <= visible
+        # a TP is a cluster whose label is the class of the truth object it matches
+        assert all(b["label"] == b["truth"] in classes for b in boxes if b["status"] == "tp")
+        assert s["counts"] == {c: sum(b["label"] == c for b in boxes if b["status"] != "ignored")
+                               for c in sorted({b["label"] for b in boxes} - {"Unknown"})}
+        assert sum(map(sum, s["confusion"]["counts"])) == sum(n_clusters)
+        p, r = s["precision"], s["recall"]
+        assert s["f1"] == pytest.approx(2 * p * r / (p + r))
+        assert len(docs[0]["projections"]) == n_clusters[0]
+    # the full chain with the simulated detector: label-transfer F1 above 0.9 at the best tresh
+    for m in ("deployed", "hungarian"):
+        assert fus["simulated"]["best"][m]["f1"] > 0.9
+    for name in ("fusion.png", "bev_labelled.png"):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 def test_demo_with_a_bad_params_file_fails_cleanly(tmp_path, demo_run, capsys):
     _, data, _ = demo_run
     bad = tmp_path / "bad.yaml"

@@ -3,7 +3,11 @@
 When the recording has a camera (the sample scenario does), 2D detection runs on every
 image beside the LiDAR chain: the colour segmentation with the sample classes' ranges
 (real detections on the rendered images) and the simulated detector (the truth through a
-noise model, labelled simulated), each scored against the true 2D boxes.
+noise model, labelled simulated), each scored against the true 2D boxes. Then the fusion:
+the clusters projected as ``projection_node`` does (the recording's camera and true
+extrinsic), matched to each detector's boxes as ``detection_matcher_node`` does (the params
+file's ``tresh`` / ``only_match``) and the label transfer scored against the truth
+(:mod:`workbench.fusion.evaluate`), with the best ``tresh`` of both matchers.
 """
 
 from __future__ import annotations
@@ -105,6 +109,7 @@ def run(args: argparse.Namespace) -> int:
     }
     if camera is not None:
         summary_doc["camera"] = _write_camera(out, rec, camera, args)
+        summary_doc["fusion"] = _fusion_part(out, rec, pf, frames, camera, args)
     atomic_write_json(out / "summary.json", summary_doc)
 
     stage_names = list(summary["points"])
@@ -124,6 +129,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"wrote {out}/summary.json, bev.png, params.yaml, detections/ ({len(frames)} files)")
     if camera is not None:
         _print_camera(summary_doc["camera"], out)
+        _print_fusion(summary_doc["fusion"], out)
     return 0
 
 
@@ -253,3 +259,132 @@ def _print_camera(cam: dict, out: Path) -> None:
           "'simulated' is the truth through a noise model, not a detector on the images")
     mots = ", ".join(s["mot"] for s in cam.values())
     print(f"wrote {out}/camera.png, {mots}, detections_2d/ ({', '.join(cam)})")
+
+
+# --- the fusion part ------------------------------------------------------------------
+
+
+def _fusion_part(out: Path, rec, pf, frames, camera, args) -> dict:
+    """Clusters -> projection -> each detector's boxes -> matcher, scored; files and figure."""
+    from ..fusion.evaluate import best_tresh, summarize_labels, sweep_tresh
+    from ..params.schema import DetectionMatcherParams
+    from ..pipeline import fuse, recording_camera
+
+    cam_frames, conf = camera
+    try:
+        mp = pf.node_params("detection_matcher_node", args.namespace)
+    except Exception:  # a params file without the node: the deployed defaults
+        mp = DetectionMatcherParams()
+    cam, T = recording_camera(rec)
+    fused = []
+    for f, cf in zip(frames, cam_frames, strict=True):
+        dets = {n: d.select(d.scores > conf[n]) for n, d in cf.detections.items()}
+        proj, labelled, matches, skipped, _ = fuse(f.boxes, cam, T, dets, matcher_params=mp)
+        fused.append((f, cf, proj, dets, labelled, matches))
+    from ..pipeline import FusionFrame
+
+    ffs = []
+    for f, cf, proj, dets, labelled, matches in fused:
+        gt = rec.ground_truth(f.index)
+        seen = {int(b["track_id"]) for b in rec.gt_entry(f.index).get("boxes_2d", [])
+                if b.get("box") is not None}
+        ffs.append(FusionFrame(f.index, f.boxes, proj, dets, labelled, matches,
+                               dict.fromkeys(dets), cam, T, gt, [g.track_id in seen for g in gt],
+                               None, cf.image))
+    doc: dict = {"matcher": "deployed", "tresh": float(mp.tresh),
+                 "only_match": bool(mp.only_match),
+                 "note": "label transfer scored against the truth: a cluster matched to a "
+                         "truth box (BEV IoU >= 0.3) is correct when its label is the truth "
+                         "class; recall over the objects the LiDAR chain found and the camera "
+                         "sees (workbench.fusion.evaluate)"}
+    (out / "fused").mkdir(parents=True, exist_ok=True)
+    evals = {n: [ff.scores(n) if not mp.only_match else None for ff in ffs]
+             for n in (ffs[0].detections if ffs else {})}
+    for k, ff in enumerate(ffs):
+        atomic_write_json(out / "fused" / f"frame{ff.index:06d}.json", {
+            "frame": ff.index, "image": ff.image,
+            "projections": ff.proj.to_dicts(),
+            "labelled": {n: [dict(b.to_dict(), **({"status": evals[n][k].status[i],
+                                                   "truth": evals[n][k].truth_class[i]}
+                                                  if evals[n][k] is not None else {}))
+                             for i, b in enumerate(ff.labelled[n])]
+                         for n in ff.labelled},
+        })
+    for name, ev in evals.items():
+        s = summarize_labels([e for e in ev if e is not None])
+        sw = sweep_tresh([ff.case(name) for ff in ffs])
+        best = {}
+        for m, c in sw.items():
+            t, f1 = best_tresh(c)
+            k = c["tresh"].index(t)
+            best[m] = {"tresh": t, "f1": f1, "precision": c["precision"][k],
+                       "recall": c["recall"][k]}
+        doc[name] = {"source": ffs[0].detections[name].source if ffs else name,
+                     **{k: s[k] for k in ("tp", "fp", "fn", "precision", "recall", "f1",
+                                          "end_to_end_recall", "n_visible", "labelled",
+                                          "counts", "confusion")},
+                     "best": best}
+    _draw_fusion(out, rec, ffs, evals, mp)
+    return doc
+
+
+def _draw_fusion(out: Path, rec, ffs, evals, mp) -> None:
+    import matplotlib.pyplot as plt
+
+    from ..viz.fusion import plot_fusion, plot_labelled_bev
+
+    if not ffs:
+        return
+    k = len(ffs) // 2
+    ff = ffs[k]
+    image = _read(rec.root / ff.image)
+    names = list(ff.detections)
+    fig, axes = plt.subplots(1, len(names), figsize=(6.4 * len(names), 5), squeeze=False)
+    for ax, name in zip(axes[0], names, strict=True):
+        ev = evals[name][k]
+        title = (f"{'SIMULATED detector' if name == 'simulated' else name}, frame {ff.index}, "
+                 f"tresh {mp.tresh:g}" + (f": label tp {ev.tp} fp {ev.fp} fn {ev.fn}" if ev else "")
+                 + "\nprojected clusters solid (green tp, orange fn, red fp, grey unlabelled), "
+                 "detections dashed")
+        plot_fusion(image, ff.proj, ff.detections[name], ff.matches[name],
+                    labels=[b.label for b in ff.labelled[name]] if not mp.only_match else None,
+                    status=ev.status if ev else None, ax=ax, title=title)
+    fig.tight_layout()
+    tmp = out / ".fusion.png.tmp.png"
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    tmp.replace(out / "fusion.png")
+
+    fig, axes = plt.subplots(1, len(names), figsize=(6.4 * len(names), 5), squeeze=False)
+    cloud = rec.cloud(ff.index)
+    for ax, name in zip(axes[0], names, strict=True):
+        ev = evals[name][k]
+        plot_labelled_bev(cloud.points, ff.labelled[name], ff.gt,
+                          status=ev.status if ev else None, ax=ax,
+                          title=f"frame {ff.index}: clusters labelled by "
+                                f"{'the SIMULATED detector' if name == 'simulated' else name}")
+    fig.tight_layout()
+    tmp = out / ".bev_labelled.png.tmp.png"
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    tmp.replace(out / "bev_labelled.png")
+
+
+def _print_fusion(doc: dict, out: Path) -> None:
+    rows = [["labels from", "labelled", "tp", "fp", "fn", "precision", "recall", "F1",
+             "best tresh deployed", "best tresh hungarian", "per label"]]
+    for name, s in doc.items():
+        if not isinstance(s, dict) or "tp" not in s:
+            continue
+        b = s["best"]
+        rows.append([name, str(s["labelled"]), str(s["tp"]), str(s["fp"]), str(s["fn"]),
+                     f"{s['precision']:.3f}", f"{s['recall']:.3f}", f"{s['f1']:.3f}",
+                     f"{b['deployed']['tresh']:.2f} (F1 {b['deployed']['f1']:.3f})",
+                     f"{b['hungarian']['tresh']:.2f} (F1 {b['hungarian']['f1']:.3f})",
+                     ", ".join(f"{k} {v}" for k, v in s["counts"].items())])
+    print()
+    print(_table(rows))
+    print(f"fusion: clusters projected as projection_node does, matched as "
+          f"detection_matcher_node does (tresh {doc['tresh']:g}); label transfer scored "
+          "against the truth classes")
+    print(f"wrote {out}/fusion.png, bev_labelled.png, fused/")

@@ -1,5 +1,7 @@
 """Matplotlib figures: bird's-eye views, parameter sweeps, camera calibration and overlays,
-2D detections (boxes over images, per-class counts, precision-recall curves)."""
+2D detections (boxes over images, per-class counts, precision-recall curves), the fusion
+(projections, detections and matches over the image, the labelled bird's-eye view, label
+transfer over ``tresh`` and over an extrinsic error)."""
 
 from .bev import STATUS_COLORS, plot_bev, plot_stages, plot_sweep
 from .camera import (
@@ -21,6 +23,12 @@ from .detection import (
     plot_detections,
     plot_pr_curve,
 )
+from .fusion import (
+    plot_extrinsic_error,
+    plot_fusion,
+    plot_labelled_bev,
+    plot_tresh_curve,
+)
 
 __all__ = [
     "STATUS_COLORS",
@@ -34,11 +42,15 @@ __all__ = [
     "plot_corners",
     "plot_coverage",
     "plot_distortion",
+    "plot_extrinsic_error",
+    "plot_fusion",
+    "plot_labelled_bev",
     "plot_overlay",
     "plot_overlay_pair",
     "plot_reprojection_residuals",
     "plot_stages",
     "plot_sweep",
+    "plot_tresh_curve",
     "plot_undistortion",
     "plot_view_errors",
     "project_lidar",
