@@ -18,6 +18,7 @@ EXPORTS = {
                                          "calibration/lidar_camera_joint.urdf"],
     "05_detection_2d.ipynb": ["out/tuned_params.yaml", "out/color_ranges.yaml",
                               "out/color_label_mappings.yaml", "out/lane_params.yaml"],
+    "06_projection_matching.ipynb": ["out/tuned_params.yaml"],
 }
 DEFAULT_EXPORTS = ["out/tuned_params.yaml"]
 
