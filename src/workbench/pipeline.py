@@ -22,6 +22,12 @@ detections on the images) and, on a generated recording, the simulated detector
 (:class:`~workbench.detect.SimulatedDetector`, the truth through a noise model; its
 output is labelled ``"simulated"`` everywhere).
 
+The fusion (:func:`run_fusion_chain`, :func:`run_kitti_fusion`): the clusters of every frame
+projected as ``projection_node`` does and matched to the 2D detections as
+``detection_matcher_node`` does (:func:`fuse`), with the truth kept beside them for
+:mod:`workbench.fusion.evaluate`; on KITTI the velodyne cloud is first cropped to image_2's
+view (:func:`crop_to_camera`) and the chain runs with :func:`kitti_chain_params`.
+
 Examples
 --------
 >>> import numpy as np
