@@ -36,13 +36,13 @@ JUPYTER = Path(sys.executable).parent / "jupyter"
 
 #: The notebooks opened in the browser (every one must exist).
 NOTEBOOKS_IN_BROWSER = ["01_lidar_clustering.ipynb", "04_lidar_camera_extrinsics.ipynb",
-                        "05_detection_2d.ipynb"]
+                        "05_detection_2d.ipynb", "06_projection_matching.ipynb"]
 
 #: Per notebook, the description (start) of the slider to move; default: the first slider
 #: of a ParamPanel, else the first slider of the page. In 04 the first ExtrinsicsPanel's
 #: ``yaw`` offset: the overlay image and the edge alignment residual change.
 SLIDER_TO_MOVE = {"01_lidar_clustering.ipynb": "step", "04_lidar_camera_extrinsics.ipynb": "yaw",
-                  "05_detection_2d.ipynb": "conf_thres"}
+                  "05_detection_2d.ipynb": "conf_thres", "06_projection_matching.ipynb": "tresh"}
 
 RUN_TIMEOUT = 240  # seconds for "run all cells" of one notebook
 CHROME_FLAGS = [
