@@ -1,10 +1,13 @@
 """Every notebook runs headless on the sample data (nbclient, with a timeout)."""
 
+import shutil
+import warnings
 from pathlib import Path
 
 import nbformat
 import pytest
 from nbclient import NotebookClient
+from nbclient.exceptions import CellTimeoutError, DeadKernelError
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
 
@@ -22,6 +25,18 @@ EXPORTS = {
 }
 DEFAULT_EXPORTS = ["out/tuned_params.yaml"]
 
+#: Seconds one cell may take. The slowest cell (a generated calibration session) takes ~40 s
+#: on a loaded 2-core machine; a cell far beyond that is a lost kernel message (seen once with
+#: ipykernel 7: the kernel idle, nbclient still waiting), not slow code.
+CELL_TIMEOUT = 300
+
+
+def _execute(nb, workdir: Path):
+    client = NotebookClient(nb, timeout=CELL_TIMEOUT, kernel_name="python3",
+                            resources={"metadata": {"path": str(workdir)}})
+    client.execute()
+    return nb
+
 
 def test_there_are_notebooks():
     assert NOTEBOOKS, "no notebooks found in notebooks/"
@@ -32,9 +47,14 @@ def test_notebook_runs(path, tmp_path):
     nb = nbformat.read(path, as_version=4)
     assert not any(c.get("outputs") for c in nb.cells if c.cell_type == "code"), \
         f"{path.name} is committed with outputs"
-    client = NotebookClient(nb, timeout=600, kernel_name="python3",
-                            resources={"metadata": {"path": str(tmp_path)}})
-    client.execute()
+    try:
+        nb = _execute(nb, tmp_path)
+    except (CellTimeoutError, DeadKernelError) as exc:  # a hung kernel: run it once more, fresh
+        warnings.warn(f"{path.name}: kernel lost ({type(exc).__name__}); running it again",
+                      stacklevel=1)
+        shutil.rmtree(tmp_path)
+        tmp_path.mkdir()
+        nb = _execute(nbformat.read(path, as_version=4), tmp_path)
     errors = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs
               if o.output_type == "error"]
     assert not errors
