@@ -12,10 +12,17 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from workbench.io.shared import shared_data_dir
 
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
+
+# Under CI the property tests draw the same examples on every run (a failure found while
+# developing is kept in .hypothesis/ and shrunk there), so a submission's result is repeatable.
+settings.register_profile("ci", derandomize=True, database=None)
+if IN_CI:
+    settings.load_profile("ci")
 
 #: Every cloud of ../shared/data/pcl (listed, so that a missing one is noticed).
 SHARED_PCL_CLOUDS = [

@@ -72,6 +72,17 @@ def fisheye_points(seed: int, n: int, max_theta: float) -> np.ndarray:
     return np.column_stack([np.sin(th) * np.cos(phi), np.sin(th) * np.sin(phi), np.cos(th)]) * d[:, None]
 
 
+def one_to_one_theta(D: np.ndarray, limit: float) -> float:
+    """The largest angle <= ``limit`` up to which the fisheye map theta -> theta_d is increasing
+    (beyond the fold a pixel is reached by two rays, and no undistortion is unique), with a 3 %
+    margin."""
+    th = np.linspace(0.0, limit, 2001)
+    k1, k2, k3, k4 = np.asarray(D, dtype=float)[:4]
+    slope = 1 + 3 * k1 * th**2 + 5 * k2 * th**4 + 7 * k3 * th**6 + 9 * k4 * th**8
+    bad = np.flatnonzero(slope <= 0)
+    return limit if len(bad) == 0 else 0.97 * th[bad[0]]
+
+
 def cv_project(cam: CameraModel, P: np.ndarray) -> np.ndarray:
     if len(P) == 0:
         return np.zeros((0, 2))
@@ -142,7 +153,7 @@ def test_unproject_round_trip(k, D, seed):
     K, w, h = k
     model = {5: "plumb_bob", 8: "rational_polynomial", 4: "equidistant"}[len(D)]
     cam = CameraModel(K, D, w, h, model)
-    P = fisheye_points(seed, 300, np.radians(70)) if cam.is_fisheye else points_in_front(
+    P = fisheye_points(seed, 300, one_to_one_theta(D, np.radians(70))) if cam.is_fisheye else points_in_front(
         seed, 300, 0.6)
     uv, _ = cam.project(P)
     rays = cam.unproject(uv)
@@ -160,15 +171,21 @@ def test_unproject_round_trip(k, D, seed):
 @given(k=intrinsics(), D=st.one_of(plumb_bob, rational, fisheye), seed=seeds)
 def test_undistort_points_matches_opencv(k, D, seed):
     """Within the usable field of view (|x|, |y| <= 0.6 where these distortions are one-to-one;
-    70 degrees for fisheye), with P = K."""
+    for fisheye 70 degrees or up to the fold of theta_d, whichever comes first), with P = K."""
     K, w, h = k
     model = {5: "plumb_bob", 8: "rational_polynomial", 4: "equidistant"}[len(D)]
     cam = CameraModel(K, D, w, h, model)
-    P = fisheye_points(seed, 200, np.radians(70)) if cam.is_fisheye else points_in_front(
+    P = fisheye_points(seed, 200, one_to_one_theta(D, np.radians(70))) if cam.is_fisheye else points_in_front(
         seed, 200, 0.4)
     uv = cv_project(cam, P)  # distorted pixels made by OpenCV
     ours = cam.undistort_points(uv)
-    np.testing.assert_allclose(ours, cv_undistort(cam, uv), rtol=0, atol=1e-6)
+    ref = cv_undistort(cam, uv)
+    # cv2.fisheye.undistortPoints gives up on some points where the map is still one-to-one and
+    # returns its sentinel -1e6 (seen for D = 0, -0.047, 0, -0.0078 at 65 degrees): compare where
+    # OpenCV answered; the check below holds ours to the truth at every point
+    answered = ~np.all(ref == -1e6, axis=1)
+    assert answered.mean() > 0.95
+    np.testing.assert_allclose(ours[answered], ref[answered], rtol=0, atol=1e-6)
     # the undistorted pixel is the pinhole projection of the point
     np.testing.assert_allclose(ours, (P[:, :2] / P[:, 2:]) @ K[:2, :2].T + K[:2, 2], atol=1e-6)
 
