@@ -74,6 +74,8 @@ PUBLIC = {
                          "read_image", "PRESETS", "LAYOUTS", "Preprocess", "to_detection_msgs",
                          "from_detection_msgs", "ModelError", "ImageError", "LayoutError",
                          "ClassNamesError"],
+    "workbench.track": ["mot_metrics", "score_frames", "mot_frames", "iou_distances",
+                        "MotFrame", "MotScores"],
     "workbench.io.mot": ["read_mot", "write_mot", "MotTable", "MotError"],
     "workbench.camera.boards": ["Board", "BoardDetection", "BoardError", "BOARD_SPEC_FORM"],
     "workbench.camera.intrinsics": ["calibrate_intrinsics", "recalibrate", "IntrinsicsCalibrator",
@@ -106,4 +108,4 @@ def test_every_cli_command_is_registered():
 
     sub = next(a for a in build_parser()._actions if a.dest == "command")
     assert set(sub.choices) == {"sim", "lidar", "params", "demo", "calibrate", "detect", "bench",
-                                "fuse"}
+                                "fuse", "mot-eval"}

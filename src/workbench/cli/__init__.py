@@ -15,8 +15,9 @@ import sys
 
 from ..errors import WorkbenchError
 
-# sub-command modules, in the order they appear in --help
-COMMANDS = ["sim", "lidar", "params", "demo", "calibrate", "detect", "bench", "fuse"]
+# sub-command modules, in the order they appear in --help (a dash in a name is an
+# underscore in its module: mot-eval -> mot_eval.py)
+COMMANDS = ["sim", "lidar", "params", "demo", "calibrate", "detect", "bench", "fuse", "mot-eval"]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -26,7 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True)
     for name in COMMANDS:
-        importlib.import_module(f"{__name__}.{name}").register(sub)
+        importlib.import_module(f"{__name__}.{name.replace('-', '_')}").register(sub)
     return parser
 
 

@@ -1,0 +1,53 @@
+"""``workbench mot-eval``: score a tracker's MOT txt output against MOT ground truth.
+
+    workbench mot-eval --gt gt.txt --res res.txt [--iou 0.5] [--json]
+
+CLEAR MOT (MOTA, MOTP as 1 - IoU, FP, FN, ID switches, fragmentations), IDF1 / IDP /
+IDR and MT / PT / ML as py-motmetrics defines them (:mod:`workbench.track.metrics`);
+ground-truth rows with conf 0 are ignored. Exit 2 with one line on a bad file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+__all__ = ["register", "run"]
+
+KEYS = ("mota", "motp", "idf1", "idp", "idr", "fp", "fn", "idsw", "frag", "mt", "pt", "ml",
+        "gt", "frames")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``mot-eval`` sub-command."""
+    p = sub.add_parser(
+        "mot-eval",
+        help="score a MOT txt tracker output against ground truth (MOTA, IDF1, ...)",
+        description="CLEAR MOT, IDF1 and MT/PT/ML of a tracker output (MOT challenge txt) "
+        "against ground truth, as py-motmetrics defines them; gt rows with conf 0 ignored.",
+    )
+    p.add_argument("--gt", type=Path, required=True, help="ground truth, MOT txt")
+    p.add_argument("--res", type=Path, required=True, help="tracker output, MOT txt")
+    p.add_argument("--iou", type=float, default=0.5, help="minimum IoU of a match (default 0.5)")
+    p.add_argument("--json", action="store_true", help="print the scores as JSON")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Read both files, score, print."""
+    from ..errors import WorkbenchError
+    from ..io.mot import read_mot
+    from ..track.metrics import mot_metrics
+
+    if not 0.0 < args.iou <= 1.0:
+        raise WorkbenchError(f"--iou: expected a value in (0, 1], got {args.iou}")
+    scores = mot_metrics(read_mot(args.gt), read_mot(args.res), args.iou).as_dict()
+    out = {k: scores[k] for k in KEYS}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        for k in KEYS:
+            v = out[k]
+            print(f"{k:>6}  {v:.6f}" if isinstance(v, float) else f"{k:>6}  {v}")
+    return 0

@@ -1,0 +1,137 @@
+"""MOT metrics: py-motmetrics' published TUD-Campus figures and hand-computed cases."""
+
+import json
+
+import numpy as np
+import pytest
+
+from workbench.cli import main
+from workbench.io.mot import MotTable, read_mot, write_mot
+from workbench.track.metrics import MotFrame, mot_metrics, score_frames
+
+NAN = np.nan
+
+
+def frame(gt, hyp, dist):
+    return MotFrame(np.asarray(gt), np.asarray(hyp), np.asarray(dist, dtype=float).reshape(len(gt), len(hyp)))
+
+
+def test_tud_campus_matches_py_motmetrics(shared_file):
+    gt = shared_file("mot/gt/TUD-Campus/gt.txt")
+    res = shared_file("mot/gt/TUD-Campus/test.txt")
+    s = mot_metrics(read_mot(gt), read_mot(res), iou_threshold=0.5)
+    # ../shared/data/README.md: py-motmetrics' test on these files
+    assert s.idf1 == pytest.approx(0.557659, abs=1e-3)
+    assert s.mota == pytest.approx(0.526462, abs=1e-3)
+    assert s.motp == pytest.approx(0.277201, abs=1e-3)
+    assert (s.fp, s.fn, s.idsw) == (13, 150, 7)
+    assert s.gt == 359  # the rows of gt.txt, all with conf 1
+
+
+def test_keep_previous_match_switch_miss_fragment():
+    # o1 over 5 frames; hypotheses a (id 10) and b (id 20)
+    frames = [
+        frame([1], [10, 20], [0.2, 0.1]),  # Hungarian: b (0.1); a is FP
+        frame([1], [10, 20], [0.1, 0.4]),  # b kept (still finite) although a is closer; a FP
+        frame([1], [10], [0.3]),           # a: ID switch
+        frame([1], [], []),                # miss
+        frame([1], [10], [0.2]),           # a again: no switch
+    ]
+    s = score_frames(frames)
+    assert (s.gt, s.frames, s.matches, s.fn, s.fp, s.idsw) == (5, 5, 4, 1, 2, 1)
+    assert s.mota == pytest.approx(1 - (1 + 2 + 1) / 5)
+    assert s.motp == pytest.approx((0.1 + 0.4 + 0.3 + 0.2) / 4)
+    assert s.frag == 1  # tracked, tracked, tracked, missed, tracked
+    assert (s.mt, s.pt, s.ml) == (1, 0, 0)  # 4 / 5 = 0.8 is mostly tracked
+    # identity: o1-a within the threshold in 4 frames, o1-b in 2 -> o1 <-> a, IDTP 4
+    # gt rows 5, hypothesis rows 4 (a) + 2 (b) = 6
+    assert (s.idtp, s.idfn, s.idfp) == (4, 1, 2)
+    assert s.idf1 == pytest.approx(8 / 11)
+    assert s.idp == pytest.approx(4 / 6)
+    assert s.idr == pytest.approx(4 / 5)
+
+
+def test_assignment_maximises_matches_then_minimises_cost():
+    # greedy o1-h1 (0.1) would leave o2 alone; the assignment matches both
+    s = score_frames([frame([1, 2], [1, 2], [[0.1, 0.2], [0.15, NAN]])])
+    assert (s.matches, s.fn, s.fp) == (2, 0, 0)
+    assert s.motp == pytest.approx((0.2 + 0.15) / 2)
+    # with both pairs allowed, the cheaper total wins: 0.1 + 0.1 < 0.2 + 0.15
+    s = score_frames([frame([1, 2], [1, 2], [[0.1, 0.2], [0.15, 0.1]])])
+    assert s.motp == pytest.approx(0.1)
+
+
+def test_mostly_tracked_partially_lost_and_fragments():
+    # 10 frames; object k has hypothesis k when tracked (distance 0), none otherwise
+    tracked = {1: set(range(1, 9)), 2: {1, 5}, 3: {7}}  # 8/10, 2/10, 1/10
+    frames = []
+    for f in range(1, 11):
+        hyp = [k for k in (1, 2, 3) if f in tracked[k]]
+        dist = [[0.0 if h == k else NAN for h in hyp] for k in (1, 2, 3)]
+        frames.append(frame([1, 2, 3], hyp, dist))
+    s = score_frames(frames)
+    assert (s.mt, s.pt, s.ml) == (1, 1, 1)  # 0.8 -> MT, 0.2 -> PT (ML is < 0.2), 0.1 -> ML
+    # object 1: misses after frame 8 are outside its tracked span -> 0; object 2: 1; object 3: 0
+    assert s.frag == 1
+    assert (s.fn, s.fp, s.idsw) == (30 - 11, 0, 0)
+    assert s.mota == pytest.approx(11 / 30)
+
+
+def _table(rows):
+    a = np.asarray(rows, dtype=float).reshape(-1, 7)
+    return MotTable(frames=a[:, 0], ids=a[:, 1], tlwh=a[:, 2:6], conf=a[:, 6])
+
+
+def test_iou_threshold_boundary_and_ignored_rows():
+    gt = _table([
+        [1, 1, 0, 0, 10, 10, 1],
+        [1, 2, 100, 0, 10, 10, 0],   # ignored: conf 0
+        [2, 1, 0, 0, 10, 10, 1],
+    ])  # fmt: skip
+    res = _table([
+        [1, 7, 0, 0, 10, 5, -1],      # IoU 50 / 100 = 0.5: a match at 0.5
+        [1, 8, 100, 0, 10, 10, -1],   # on the ignored row: the row is dropped, so a FP
+        [2, 7, 0, 0, 10, 4, -1],      # IoU 0.4: no match -> miss + FP
+        [3, 9, 0, 0, 10, 10, -1],     # a frame without ground truth: FP
+    ])  # fmt: skip
+    s = mot_metrics(gt, res, iou_threshold=0.5)
+    assert (s.gt, s.frames, s.matches, s.fn, s.fp, s.idsw) == (2, 3, 1, 1, 3, 0)
+    assert s.motp == pytest.approx(0.5)
+    assert s.mota == pytest.approx(1 - (1 + 3) / 2)
+    s = mot_metrics(gt, res, iou_threshold=0.4)
+    assert (s.matches, s.fn, s.fp) == (2, 0, 2)
+    assert s.motp == pytest.approx((0.5 + 0.6) / 2)
+
+
+def test_empty_sequences():
+    s = score_frames([])
+    assert s.gt == 0 and s.frames == 0 and np.isnan(s.mota) and np.isnan(s.motp)
+    assert s.as_dict()["mota"] is None
+    s = score_frames([frame([], [3], np.zeros((0, 1))), frame([1], [], np.zeros((1, 0)))])
+    assert (s.fp, s.fn, s.gt, s.ml) == (1, 1, 1, 1)
+    assert s.mota == pytest.approx(1 - 2 / 1)
+
+
+def test_cli_json(shared_file, capsys):
+    gt = shared_file("mot/gt/TUD-Campus/gt.txt")
+    res = shared_file("mot/gt/TUD-Campus/test.txt")
+    assert main(["mot-eval", "--gt", str(gt), "--res", str(res), "--iou", "0.5", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out) == {"mota", "motp", "idf1", "idp", "idr", "fp", "fn", "idsw", "frag", "mt",
+                        "pt", "ml", "gt", "frames"}
+    assert out["idf1"] == pytest.approx(0.557659, abs=1e-3)
+    assert (out["fp"], out["fn"], out["idsw"], out["gt"]) == (13, 150, 7, 359)
+
+
+def test_cli_bad_files(tmp_path, capsys):
+    good = tmp_path / "good.txt"
+    write_mot(good, _table([[1, 1, 0, 0, 10, 10, 1]]))
+    bad = tmp_path / "bad.txt"
+    bad.write_text("1,1,0,0,10,10,1\n2,x,0,0,10,10,1\n")
+    assert main(["mot-eval", "--gt", str(bad), "--res", str(good)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bad.txt:2" in err[0]
+    assert main(["mot-eval", "--gt", str(good), "--res", str(tmp_path / "none.txt")]) == 2
+    assert "none.txt" in capsys.readouterr().err
+    assert main(["mot-eval", "--gt", str(good), "--res", str(good), "--iou", "1.5"]) == 2
+    assert "--iou" in capsys.readouterr().err
