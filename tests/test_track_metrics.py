@@ -7,7 +7,7 @@ import pytest
 
 from workbench.cli import main
 from workbench.io.mot import MotTable, read_mot, write_mot
-from workbench.track.metrics import MotFrame, mot_metrics, score_frames
+from workbench.track.metrics import MotFrame, hota, hota_from_similarity, mot_metrics, score_frames
 
 NAN = np.nan
 
@@ -117,7 +117,7 @@ def test_cli_json(shared_file, capsys):
     res = shared_file("mot/gt/TUD-Campus/test.txt")
     assert main(["mot-eval", "--gt", str(gt), "--res", str(res), "--iou", "0.5", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert set(out) == {"mota", "motp", "idf1", "idp", "idr", "fp", "fn", "idsw", "frag", "mt",
+    assert set(out) == {"mota", "motp", "idf1", "idp", "idr", "hota", "deta", "assa", "loca", "fp", "fn", "idsw", "frag", "mt",
                         "pt", "ml", "gt", "frames"}
     assert out["idf1"] == pytest.approx(0.557659, abs=1e-3)
     assert (out["fp"], out["fn"], out["idsw"], out["gt"]) == (13, 150, 7, 359)
@@ -135,3 +135,36 @@ def test_cli_bad_files(tmp_path, capsys):
     assert "none.txt" in capsys.readouterr().err
     assert main(["mot-eval", "--gt", str(good), "--res", str(good), "--iou", "1.5"]) == 2
     assert "--iou" in capsys.readouterr().err
+
+
+def test_hota_one_track_partial_localisation():
+    # one object, one track, 2 frames, IoU 0.62: matched at the 12 alphas 0.05..0.60
+    s = hota_from_similarity([frame([1], [5], [0.62]), frame([1], [5], [0.62])])
+    # matched alphas: DetA 1, AssA 2 * (2 / (2 + 2 - 2)) / 2 = 1; the 7 others: 0
+    assert s.deta == pytest.approx(12 / 19)
+    assert s.assa == pytest.approx(12 / 19)
+    assert s.hota == pytest.approx(12 / 19)
+    # LocA is 0.62 where matched and 1 (TrackEval's value without matches) elsewhere
+    assert s.loca == pytest.approx((12 * 0.62 + 7) / 19)
+
+
+def test_hota_id_switch_halves_association():
+    # one object over 4 identical-box frames: track 1 in frames 1-2, track 2 in 3-4
+    s = hota_from_similarity([frame([1], [1], [1.0]), frame([1], [1], [1.0]),
+                              frame([1], [2], [1.0]), frame([1], [2], [1.0])])
+    # every alpha: TP 4 -> DetA 1; each pair TPA 2, gt count 4, track count 2:
+    # 2 / (4 + 2 - 2) = 0.5 -> AssA 0.5, HOTA sqrt(0.5)
+    assert s.deta == pytest.approx(1.0)
+    assert s.assa == pytest.approx(0.5)
+    assert s.hota == pytest.approx(np.sqrt(0.5))
+    assert s.loca == pytest.approx(1.0)
+
+
+def test_hota_misses_and_false_positives_on_boxes():
+    gt = _table([[1, 1, 0, 0, 10, 10, 1], [2, 1, 0, 0, 10, 10, 1], [2, 2, 50, 0, 10, 10, 0]])
+    res = _table([[1, 3, 0, 0, 10, 10, -1], [3, 3, 0, 0, 10, 10, -1]])
+    s = hota(gt, res)  # gt row 3 ignored; frame 1: TP; frame 2: FN; frame 3: FP
+    # DetA 1 / 3 at every alpha; pair TPA 1, gt count 2, track count 2: 1 / 3 -> AssA 1 / 3
+    assert s.deta == pytest.approx(1 / 3)
+    assert s.assa == pytest.approx(1 / 3)
+    assert s.hota == pytest.approx(1 / 3)

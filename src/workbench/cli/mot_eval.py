@@ -3,7 +3,8 @@
     workbench mot-eval --gt gt.txt --res res.txt [--iou 0.5] [--json]
 
 CLEAR MOT (MOTA, MOTP as 1 - IoU, FP, FN, ID switches, fragmentations), IDF1 / IDP /
-IDR and MT / PT / ML as py-motmetrics defines them (:mod:`workbench.track.metrics`);
+IDR and MT / PT / ML as py-motmetrics defines them, HOTA / DetA / AssA / LocA as
+TrackEval does (:mod:`workbench.track.metrics`; HOTA does not use ``--iou``);
 ground-truth rows with conf 0 are ignored. Exit 2 with one line on a bad file.
 """
 
@@ -15,7 +16,7 @@ from pathlib import Path
 
 __all__ = ["register", "run"]
 
-KEYS = ("mota", "motp", "idf1", "idp", "idr", "fp", "fn", "idsw", "frag", "mt", "pt", "ml",
+KEYS = ("mota", "motp", "idf1", "idp", "idr", "hota", "deta", "assa", "loca", "fp", "fn", "idsw", "frag", "mt", "pt", "ml",
         "gt", "frames")
 
 
@@ -38,11 +39,14 @@ def run(args: argparse.Namespace) -> int:
     """Read both files, score, print."""
     from ..errors import WorkbenchError
     from ..io.mot import read_mot
-    from ..track.metrics import mot_metrics
+    from ..track.metrics import hota, mot_metrics
 
     if not 0.0 < args.iou <= 1.0:
         raise WorkbenchError(f"--iou: expected a value in (0, 1], got {args.iou}")
-    scores = mot_metrics(read_mot(args.gt), read_mot(args.res), args.iou).as_dict()
+    gt, res = read_mot(args.gt), read_mot(args.res)
+    scores = mot_metrics(gt, res, args.iou).as_dict()
+    h = hota(gt, res)
+    scores.update(hota=h.hota, deta=h.deta, assa=h.assa, loca=h.loca)
     out = {k: scores[k] for k in KEYS}
     if args.json:
         print(json.dumps(out))

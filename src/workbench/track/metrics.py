@@ -22,6 +22,9 @@ when that distance is at most ``1 - iou_threshold`` (py-motmetrics'
 ``iou_matrix(..., max_iou=0.5)`` for IoU 0.5). Ground-truth rows with
 ``conf == 0`` are ignored (py-motmetrics' MOT challenge evaluation loads the
 ground truth with ``min_confidence=1``).
+
+HOTA, DetA, AssA and LocA follow TrackEval's ``HOTA`` metric (19 localisation
+thresholds 0.05 .. 0.95, averaged): :func:`hota`, :func:`hota_from_similarity`.
 """
 
 from __future__ import annotations
@@ -36,7 +39,8 @@ from ..detect import box_iou
 from ..errors import ShapeError
 from ..io.mot import MotTable
 
-__all__ = ["MotFrame", "MotScores", "iou_distances", "mot_frames", "mot_metrics", "score_frames"]
+__all__ = ["HOTA_ALPHAS", "HotaScores", "MotFrame", "MotScores", "hota", "hota_frames",
+           "hota_from_similarity", "iou_distances", "mot_frames", "mot_metrics", "score_frames"]
 
 
 @dataclass(frozen=True)
@@ -271,3 +275,101 @@ def mot_metrics(gt: MotTable, res: MotTable, iou_threshold: float = 0.5) -> MotS
     MotScores
     """
     return score_frames(mot_frames(gt, res, iou_threshold))
+
+
+HOTA_ALPHAS = np.arange(0.05, 0.99, 0.05)  # TrackEval's 19 thresholds 0.05 .. 0.95
+
+
+@dataclass(frozen=True)
+class HotaScores:
+    """HOTA and its parts as TrackEval computes them, averaged over :data:`HOTA_ALPHAS`.
+
+    ``*_per_alpha`` hold the 19 values, one per localisation threshold.
+    """
+
+    hota: float
+    deta: float
+    assa: float
+    loca: float
+    hota_per_alpha: np.ndarray
+    deta_per_alpha: np.ndarray
+    assa_per_alpha: np.ndarray
+    loca_per_alpha: np.ndarray
+
+
+def hota_frames(gt: MotTable, res: MotTable) -> list[MotFrame]:
+    """Per frame, the IoU (a similarity, not thresholded) of ground truth and result boxes.
+
+    Ground-truth rows with ``conf == 0`` are dropped; frames as :func:`mot_frames`.
+    """
+    gt = gt.considered()
+    out = []
+    for f in np.union1d(gt.frames, res.frames):
+        g, r = gt.frames == f, res.frames == f
+        out.append(MotFrame(gt.ids[g], res.ids[r], box_iou(gt.xyxy[g], res.xyxy[r])))
+    return out
+
+
+def hota_from_similarity(frames: Iterable[MotFrame]) -> HotaScores:
+    """TrackEval's HOTA from per-frame similarities in [0, 1] (``MotFrame.dist`` holds them).
+
+    Per frame, pairs are assigned maximising global alignment x similarity; at
+    each threshold alpha a pair with similarity >= alpha is a true positive.
+    DetA = TP / (TP + FN + FP), AssA = mean over TPs of the pair's
+    TPA / (TPA + FNA + FPA), LocA = mean similarity of the TPs (1 with none, as
+    TrackEval), HOTA = sqrt(DetA * AssA).
+    """
+    frames = [MotFrame(np.asarray(f.gt_ids, dtype=np.int64).reshape(-1),
+                       np.asarray(f.hyp_ids, dtype=np.int64).reshape(-1),
+                       np.asarray(f.dist, dtype=np.float64)) for f in frames]  # fmt: skip
+    g_all = np.unique(np.concatenate([f.gt_ids for f in frames])) if frames else np.zeros(0, int)
+    h_all = np.unique(np.concatenate([f.hyp_ids for f in frames])) if frames else np.zeros(0, int)
+    ng, nh, na = len(g_all), len(h_all), len(HOTA_ALPHAS)
+    idx = [(np.searchsorted(g_all, f.gt_ids), np.searchsorted(h_all, f.hyp_ids),
+            f.dist.reshape(len(f.gt_ids), len(f.hyp_ids))) for f in frames]  # fmt: skip
+    eps = np.finfo(float).eps
+    potential = np.zeros((ng, nh))
+    g_count = np.zeros((ng, 1))
+    h_count = np.zeros((1, nh))
+    for gi, hi, sim in idx:
+        if sim.size:
+            denom = sim.sum(0)[None, :] + sim.sum(1)[:, None] - sim
+            sim_iou = np.zeros_like(sim)
+            mask = denom > eps
+            sim_iou[mask] = sim[mask] / denom[mask]
+            potential[gi[:, None], hi[None, :]] += sim_iou
+        np.add.at(g_count[:, 0], gi, 1)
+        np.add.at(h_count[0], hi, 1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        align = np.nan_to_num(potential / (g_count + h_count - potential))
+    tp, fn, fp, loc = np.zeros(na), np.zeros(na), np.zeros(na), np.zeros(na)
+    counts = np.zeros((na, ng, nh))
+    for gi, hi, sim in idx:
+        if len(gi) == 0 or len(hi) == 0:
+            fp += len(hi)
+            fn += len(gi)
+            continue
+        rows, cols = linear_sum_assignment(-(align[gi[:, None], hi[None, :]] * sim))
+        s = sim[rows, cols]
+        for a, alpha in enumerate(HOTA_ALPHAS):
+            ok = s >= alpha - eps
+            n = int(ok.sum())
+            tp[a] += n
+            fn[a] += len(gi) - n
+            fp[a] += len(hi) - n
+            loc[a] += s[ok].sum()
+            np.add.at(counts[a], (gi[rows[ok]], hi[cols[ok]]), 1)
+    assa = np.zeros(na)
+    for a in range(na):
+        m = counts[a]
+        assa[a] = np.sum(m * (m / np.maximum(1, g_count + h_count - m))) / max(1.0, tp[a])
+    deta = tp / np.maximum(1, tp + fn + fp)
+    loca = np.maximum(1e-10, loc) / np.maximum(1e-10, tp)
+    hota = np.sqrt(deta * assa)
+    return HotaScores(float(hota.mean()), float(deta.mean()), float(assa.mean()),
+                      float(loca.mean()), hota, deta, assa, loca)  # fmt: skip
+
+
+def hota(gt: MotTable, res: MotTable) -> HotaScores:
+    """TrackEval's HOTA / DetA / AssA / LocA of a tracker's boxes (IoU similarity)."""
+    return hota_from_similarity(hota_frames(gt, res))
