@@ -168,3 +168,36 @@ def test_hota_misses_and_false_positives_on_boxes():
     assert s.deta == pytest.approx(1 / 3)
     assert s.assa == pytest.approx(1 / 3)
     assert s.hota == pytest.approx(1 / 3)
+
+
+def test_tud_campus_matches_trackeval(shared_file):
+    """TrackEval itself (``pip install --no-deps trackeval``: its opencv-python clashes) as the reference."""
+    pytest.importorskip("trackeval")
+    from trackeval.datasets._base_dataset import _BaseDataset
+    from trackeval.metrics import CLEAR, HOTA, Identity
+
+    gt = read_mot(shared_file("mot/gt/TUD-Campus/gt.txt")).considered()
+    res = read_mot(shared_file("mot/gt/TUD-Campus/test.txt"))
+    frames = np.union1d(gt.frames, res.frames)
+    gu, ru = np.unique(gt.ids), np.unique(res.ids)
+    data = {"num_gt_ids": len(gu), "num_tracker_ids": len(ru), "num_gt_dets": len(gt),
+            "num_tracker_dets": len(res), "num_timesteps": len(frames), "gt_ids": [],
+            "tracker_ids": [], "similarity_scores": []}  # fmt: skip
+    for f in frames:
+        g, r = gt.frames == f, res.frames == f
+        data["gt_ids"].append(np.searchsorted(gu, gt.ids[g]))
+        data["tracker_ids"].append(np.searchsorted(ru, res.ids[r]))
+        data["similarity_scores"].append(
+            _BaseDataset._calculate_box_ious(gt.tlwh[g], res.tlwh[r], box_format="xywh"))
+    ref = HOTA().eval_sequence(data)
+    ours = hota(gt, res)
+    for key, val in (("HOTA", ours.hota), ("DetA", ours.deta), ("AssA", ours.assa),
+                     ("LocA", ours.loca)):  # fmt: skip
+        assert val == pytest.approx(float(np.mean(ref[key])), abs=1e-3), key
+    clear = CLEAR({"PRINT_CONFIG": False}).eval_sequence(data)
+    ident = Identity({"PRINT_CONFIG": False}).eval_sequence(data)
+    s = mot_metrics(gt, res)
+    assert (s.idsw, s.frag, s.mt, s.pt, s.ml) == (clear["IDSW"], clear["Frag"], clear["MT"],
+                                                  clear["PT"], clear["ML"])  # fmt: skip
+    assert s.mota == pytest.approx(clear["MOTA"], abs=1e-9)
+    assert s.idf1 == pytest.approx(ident["IDF1"], abs=1e-9)
