@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+from conftest import _missing
 
 from workbench.cli import main
 from workbench.io.mot import MotTable, read_mot, write_mot
@@ -172,7 +173,10 @@ def test_hota_misses_and_false_positives_on_boxes():
 
 def test_tud_campus_matches_trackeval(shared_file):
     """TrackEval itself (``pip install --no-deps trackeval``: its opencv-python clashes) as the reference."""
-    pytest.importorskip("trackeval")
+    try:
+        import trackeval  # noqa: F401
+    except ImportError:
+        _missing("trackeval not installed (tools/setup.sh installs it with --no-deps)")
     from trackeval.datasets._base_dataset import _BaseDataset
     from trackeval.metrics import CLEAR, HOTA, Identity
 

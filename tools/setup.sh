@@ -74,6 +74,9 @@ if [ ! -f "$stamp" ] || [ requirements.lock -nt "$stamp" ] || [ pyproject.toml -
   }
   quiet_pip -r requirements.lock
   quiet_pip --no-deps -e .
+  # TrackEval, the reference of the HOTA tests, without its dependencies: it asks for
+  # opencv-python, which clashes with the headless OpenCV the workbench uses
+  quiet_pip --no-deps trackeval==1.3.0
   .venv/bin/python -m ipykernel install --sys-prefix --name python3 >/dev/null
   touch "$stamp"
 fi
