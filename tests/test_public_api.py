@@ -76,7 +76,7 @@ PUBLIC = {
                          "ClassNamesError"],
     "workbench.track": ["mot_metrics", "score_frames", "mot_frames", "iou_distances",
                         "MotFrame", "MotScores", "hota", "hota_from_similarity",
-                        "HotaScores"],
+                        "HotaScores", "Sort", "SORT_COLUMNS", "BoxKalmanBank", "sort_box_filter"],
     "workbench.io.mot": ["read_mot", "write_mot", "MotTable", "MotError"],
     "workbench.camera.boards": ["Board", "BoardDetection", "BoardError", "BOARD_SPEC_FORM"],
     "workbench.camera.intrinsics": ["calibrate_intrinsics", "recalibrate", "IntrinsicsCalibrator",
@@ -109,4 +109,4 @@ def test_every_cli_command_is_registered():
 
     sub = next(a for a in build_parser()._actions if a.dest == "command")
     assert set(sub.choices) == {"sim", "lidar", "params", "demo", "calibrate", "detect", "bench",
-                                "fuse", "mot-eval"}
+                                "fuse", "mot-eval", "track"}

@@ -4,6 +4,7 @@
     workbench bench calibrate [--repeat 7] [--json] [--out FILE]
     workbench bench detect [--repeat 50] [--threads N] [--json] [--out FILE]
     workbench bench fusion [--repeat 100] [--seed 0] [--json] [--out FILE]
+    workbench bench track [--repeat 5] [--json] [--out FILE]
 
 Prints, per simulated frame (hdl64, mid70) and stage, our median compute
 time, PCL's median reported compute time and their ratio (see
@@ -13,7 +14,9 @@ intrinsic calibration of OpenCV's 13 chessboard images, detection included, besi
 YOLOX-Nano on ``dog.jpg`` (preprocess + inference + decode + NMS) beside the bare
 ``session.run`` on the prepared tensor, and prints the overhead. ``fusion`` times the
 deployed projection + matcher on a frame of 50 clusters and 50 detections beside the same
-steps as a per-pair Python loop, and the corrected projection + Hungarian matcher.
+steps as a per-pair Python loop, and the corrected projection + Hungarian matcher. ``track``
+runs SORT (max_age 1, min_hits 3, IoU 0.3) over the 11 MOT15 detection files beside a
+straightforward SORT (one filterpy filter per track) and prints both frame rates.
 """
 
 from __future__ import annotations
@@ -32,9 +35,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Benchmark the workbench's stages; medians of repeated runs and the "
         "ratio to the reference measured in the same run.",
     )
-    p.add_argument("target", choices=["lidar", "calibrate", "detect", "fusion"], help="what to benchmark")
+    p.add_argument("target", choices=["lidar", "calibrate", "detect", "fusion", "track"], help="what to benchmark")
     p.add_argument("--repeat", type=int, default=None,
-                   help="runs per stage (default 7; 50 for detect, 100 for fusion)")
+                   help="runs per stage (default 7; 50 for detect, 100 for fusion, 5 for track)")
     p.add_argument("--threads", type=int, default=None,
                    help="detect: onnxruntime threads (default: all cores)")
     p.add_argument("--seed", type=int, default=0, help="simulation seed (default 0)")
@@ -52,16 +55,21 @@ def run(args: argparse.Namespace) -> int:
         format_detect_table,
         format_fusion_table,
         format_table,
+        format_track_table,
         run_calibrate_bench,
         run_detect_bench,
         run_fusion_bench,
         run_lidar_bench,
+        run_track_bench,
     )
     from ..io.atomic import atomic_write_json
 
-    default = {"detect": 50, "fusion": 100}.get(args.target, 7)
+    default = {"detect": 50, "fusion": 100, "track": 5}.get(args.target, 7)
     repeat = args.repeat if args.repeat is not None else default
-    if args.target == "fusion":
+    if args.target == "track":
+        result = run_track_bench(repeat, progress=not args.quiet)
+        table = format_track_table
+    elif args.target == "fusion":
         result = run_fusion_bench(repeat, seed=args.seed, progress=not args.quiet)
         table = format_fusion_table
     elif args.target == "detect":

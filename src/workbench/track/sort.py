@@ -1,0 +1,204 @@
+"""SORT (Bewley et al. 2016): Kalman box tracks, IoU cost and Hungarian assignment.
+
+The update order is ``abewley/sort``'s: predict every track (a track with a
+non-finite prediction is dropped), associate by IoU (one-to-one shortcut when
+the thresholded IoU matrix is a permutation, else the Hungarian assignment of
+``-IoU``; pairs below ``iou_threshold`` unmatched), update the matched tracks,
+start a track per unmatched detection, output the tracks updated this frame
+whose hit streak reaches ``min_hits`` (or every such track while
+``frame_count <= min_hits``), then delete tracks unseen for more than
+``max_age`` frames. Output rows are SORT's (tracks in reverse creation order).
+
+Unlike ``abewley/sort``, ids count per tracker instance (from 1), each track
+keeps the class, score and row index of the detection that updated it, and
+:meth:`Sort.update` always returns one ``(K, 8)`` array with the columns of
+:data:`COLUMNS` (``(0, 8)`` for an empty frame).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from ..errors import ShapeError, WorkbenchError
+from .kalman import BoxKalmanBank, x_to_xyxy
+
+__all__ = ["COLUMNS", "Sort", "associate", "iou_matrix"]
+
+COLUMNS = ("x1", "y1", "x2", "y2", "track_id", "score", "class_id", "det_index")
+"""Names of the columns of :meth:`Sort.update`'s output (``det_index`` -1 for a coasting track)."""
+X1, Y1, X2, Y2, TRACK_ID, SCORE, CLASS_ID, DET_INDEX = range(8)
+_ID, _TSU, _STREAK, _SCORE, _CLS, _SHOWN = range(6)  # columns of Sort._meta
+
+
+def iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``(N, M)`` IoU of boxes ``a`` ``(N, 4)`` and ``b`` ``(M, 4)``, ``x1, y1, x2, y2``."""
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 4)[:, None, :]
+    b = np.asarray(b, dtype=np.float64).reshape(-1, 4)[None, :, :]
+    w = np.maximum(0.0, np.minimum(a[..., 2], b[..., 2]) - np.maximum(a[..., 0], b[..., 0]))
+    h = np.maximum(0.0, np.minimum(a[..., 3], b[..., 3]) - np.maximum(a[..., 1], b[..., 1]))
+    inter = w * h
+    union = ((a[..., 2] - a[..., 0]) * (a[..., 3] - a[..., 1])
+             + (b[..., 2] - b[..., 0]) * (b[..., 3] - b[..., 1]) - inter)  # fmt: skip
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = inter / union
+    return np.where(union > 0, out, 0.0)
+
+
+def associate(dets: np.ndarray, trks: np.ndarray, iou_threshold: float = 0.3):
+    """SORT's ``associate_detections_to_trackers``.
+
+    Returns
+    -------
+    matches : (K, 2) int ndarray
+        Pairs ``(detection, track)``.
+    unmatched_dets, unmatched_trks : int ndarrays
+    """
+    nd, nt = len(dets), len(trks)
+    if nd == 0 or nt == 0:
+        return (np.zeros((0, 2), dtype=np.int64), np.arange(nd), np.arange(nt))
+    iou = iou_matrix(dets, trks)
+    a = (iou > iou_threshold).astype(np.int64)
+    if a.sum(1).max() == 1 and a.sum(0).max() == 1:
+        matches = np.stack(np.where(a), axis=1)
+    else:
+        r, c = linear_sum_assignment(-iou)
+        matches = np.stack([r, c], axis=1)
+    matches = matches[iou[matches[:, 0], matches[:, 1]] >= iou_threshold]
+    md = np.zeros(nd, dtype=bool)
+    md[matches[:, 0]] = True
+    mt = np.zeros(nt, dtype=bool)
+    mt[matches[:, 1]] = True
+    return matches.astype(np.int64), np.flatnonzero(~md), np.flatnonzero(~mt)
+
+
+class Sort:
+    """SORT tracker (one instance per sequence).
+
+    Parameters
+    ----------
+    max_age : int
+        Frames a track may go unmatched before it is deleted.
+    min_hits : int
+        Consecutive matches before a track is output (SORT's rule: every matched
+        track is output during the first ``min_hits`` frames).
+    iou_threshold : float
+        Minimum IoU of a detection-track match.
+    return_coasting : bool
+        Also output confirmed tracks not matched this frame (predicted box,
+        ``det_index`` -1), for up to ``max_age`` frames.
+
+    Attributes
+    ----------
+    frame_count : int
+        Frames seen.
+    skipped_nan : int
+        Detections skipped so far for a non-finite box or score.
+    """
+
+    def __init__(self, max_age: int = 1, min_hits: int = 3, iou_threshold: float = 0.3,
+                 return_coasting: bool = False) -> None:  # fmt: skip
+        if int(max_age) < 0 or int(min_hits) < 0:
+            raise WorkbenchError(f"Sort: max_age and min_hits must be >= 0, got {max_age}, {min_hits}")
+        if not 0.0 <= float(iou_threshold) <= 1.0:
+            raise WorkbenchError(f"Sort: iou_threshold must be in [0, 1], got {iou_threshold}")
+        self.max_age = int(max_age)
+        self.min_hits = int(min_hits)
+        self.iou_threshold = float(iou_threshold)
+        self.return_coasting = bool(return_coasting)
+        self.frame_count = 0
+        self.skipped_nan = 0
+        self._next_id = 1
+        self._kf = BoxKalmanBank()
+        # per track: id, frames since its last update, hit streak, score, class, output before
+        self._meta = np.zeros((0, 6))
+
+    def __len__(self) -> int:
+        """Number of live tracks."""
+        return len(self._meta)
+
+    def _keep(self, mask: np.ndarray) -> None:
+        self._kf.keep(mask)
+        self._meta = self._meta[mask]
+
+    def update(self, dets: np.ndarray | None = None) -> np.ndarray:
+        """Track one frame.
+
+        Parameters
+        ----------
+        dets : (N, 4), (N, 5) or (N, 6) array or None
+            ``x1, y1, x2, y2[, score[, class_id]]`` per detection (score 1 and
+            class 0 when absent); ``None`` or ``(0, k)`` for a frame without
+            detections. Rows with a non-finite value are skipped and counted in
+            :attr:`skipped_nan`.
+
+        Returns
+        -------
+        (K, 8) float ndarray
+            Columns :data:`COLUMNS`; ``det_index`` is the row of ``dets``.
+        """
+        d = np.zeros((0, 6)) if dets is None else np.asarray(dets, dtype=np.float64)
+        if d.size == 0:
+            d = np.zeros((0, 6))
+        if d.ndim != 2 or d.shape[1] not in (4, 5, 6):
+            raise ShapeError(f"Sort.update: dets must have shape (N, 4|5|6) "
+                             f"[x1, y1, x2, y2, score, class], got {d.shape}")  # fmt: skip
+        full = np.zeros((len(d), 6))
+        full[:, 4] = 1.0
+        full[:, : d.shape[1]] = d
+        finite = np.isfinite(full).all(axis=1)
+        det_index = np.arange(len(full))
+        if not finite.all():
+            self.skipped_nan += int((~finite).sum())
+            det_index = det_index[finite]
+            full = full[finite]
+        self.frame_count += 1
+
+        # predict (SORT: streak reset for a track already unmatched, then time_since_update += 1)
+        self._kf.predict()
+        meta = self._meta
+        meta[meta[:, _TSU] > 0, _STREAK] = 0
+        meta[:, _TSU] += 1
+        pred = x_to_xyxy(self._kf.data)
+        ok = np.isfinite(pred).all(axis=1)
+        if not ok.all():
+            self._keep(ok)
+            pred = pred[ok]
+            meta = self._meta
+
+        matches, new_dets, _ = associate(full[:, :4], pred, self.iou_threshold)
+        mi_d, mi_t = matches[:, 0], matches[:, 1]
+        self._kf.update(mi_t, full[mi_d, :4])
+        meta[mi_t, _TSU] = 0
+        meta[mi_t, _STREAK] += 1
+        meta[mi_t, _SCORE] = full[mi_d, 4]
+        meta[mi_t, _CLS] = full[mi_d, 5]
+        n_old, n_new = len(meta), len(new_dets)
+        row_of = np.full(n_old + n_new, -1.0)
+        row_of[mi_t] = det_index[mi_d]
+        row_of[n_old:] = det_index[new_dets]
+        if n_new:
+            self._kf.add(full[new_dets, :4])
+            new = np.zeros((n_new, 6))
+            new[:, _ID] = np.arange(self._next_id, self._next_id + n_new)
+            new[:, _SCORE] = full[new_dets, 4]
+            new[:, _CLS] = full[new_dets, 5]
+            self._next_id += n_new
+            meta = self._meta = np.concatenate([meta, new])
+
+        tsu = meta[:, _TSU]
+        out_mask = (tsu < 1) & ((meta[:, _STREAK] >= self.min_hits) | (self.frame_count <= self.min_hits))
+        if self.return_coasting:
+            out_mask |= (tsu >= 1) & (tsu <= self.max_age) & (meta[:, _SHOWN] > 0)
+        meta[out_mask, _SHOWN] = 1.0
+        idx = np.flatnonzero(out_mask)[::-1]
+        out = np.empty((len(idx), 8))
+        out[:, :4] = x_to_xyxy(self._kf.data[idx])
+        out[:, TRACK_ID] = meta[idx, _ID]
+        out[:, SCORE] = meta[idx, _SCORE]
+        out[:, CLASS_ID] = meta[idx, _CLS]
+        out[:, DET_INDEX] = row_of[idx]
+        alive = tsu <= self.max_age
+        if not alive.all():
+            self._keep(alive)
+        return out
