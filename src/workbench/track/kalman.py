@@ -37,28 +37,42 @@ SORT_Q[4:, 4:] *= 0.01
 """(7, 7) process noise: 1 for u, v, s, r; 0.01 for du, dv; 1e-4 for ds."""
 
 
+def _xyxy_to_z(b: np.ndarray) -> np.ndarray:
+    # no errstate here: Sort.update sets it once per frame (a box of height 0 gives r = inf/nan)
+    wh = b[:, 2:4] - b[:, :2]
+    out = np.empty((len(b), 4))
+    out[:, :2] = b[:, :2] + wh / 2.0
+    out[:, 2] = wh[:, 0] * wh[:, 1]
+    out[:, 3] = wh[:, 0] / wh[:, 1]
+    return out
+
+
+def _x_to_xyxy(x: np.ndarray) -> np.ndarray:
+    # SORT's convert_x_to_bbox; NaN where s * r < 0 (no errstate here, see _xyxy_to_z)
+    half = np.empty((len(x), 2))
+    w = np.sqrt(x[:, 2] * x[:, 3])
+    half[:, 0] = w
+    half[:, 1] = x[:, 2] / w
+    half /= 2.0
+    out = np.empty((len(x), 4))
+    out[:, :2] = x[:, :2] - half
+    out[:, 2:] = x[:, :2] + half
+    return out
+
+
 def xyxy_to_z(xyxy: np.ndarray) -> np.ndarray:
     """``(N, 4)`` boxes ``x1, y1, x2, y2`` -> ``(N, 4)`` measurements ``u, v, s, r``."""
     b = np.asarray(xyxy, dtype=np.float64).reshape(-1, 4)
-    wh = b[:, 2:] - b[:, :2]
-    out = np.empty_like(b)
-    out[:, :2] = b[:, :2] + wh / 2.0
-    out[:, 2] = wh[:, 0] * wh[:, 1]
     with np.errstate(divide="ignore", invalid="ignore"):
-        out[:, 3] = wh[:, 0] / wh[:, 1]
-    return out
+        return _xyxy_to_z(b)
 
 
 def x_to_xyxy(x: np.ndarray) -> np.ndarray:
     """``(N, >=4)`` states -> ``(N, 4)`` boxes ``x1, y1, x2, y2`` (NaN where ``s * r < 0``)."""
     x = np.asarray(x, dtype=np.float64)
     x = x.reshape(len(x), -1) if x.size else x.reshape(0, 7)
-    half = np.empty((len(x), 2))
     with np.errstate(invalid="ignore", divide="ignore"):
-        w = np.sqrt(x[:, 2] * x[:, 3])
-        half[:, 0] = w / 2.0
-        half[:, 1] = x[:, 2] / w / 2.0
-    return np.concatenate([x[:, :2] - half, x[:, :2] + half], axis=1)
+        return _x_to_xyxy(x)
 
 
 def sort_box_filter(xyxy: np.ndarray) -> KalmanFilter:
@@ -138,36 +152,30 @@ class BoxKalmanBank:
 
     def predict(self) -> None:
         """SORT's predict for every track: ``ds`` zeroed when the area would go non-positive."""
-        D = self.data.copy()
-        vel = D[:, 4:8]
-        vel[vel[:, 2] + D[:, 2] <= 0, 2] = 0.0
-        a, b, d = D[:, 8:12], D[:, 12:16], D[:, 16:20]
-        D[:, :4] += vel
-        a += (b + d) + b + _QP  # F P F^T + Q on each 2x2 block
+        D = self.data  # owned: updated in place
+        D[D[:, 6] + D[:, 2] <= 0, 6] = 0.0
+        D[:, :4] += D[:, 4:8]
+        b, d = D[:, 12:16], D[:, 16:20]
+        D[:, 8:12] += (b + d) + b + _QP  # F P F^T + Q on each 2x2 block
         b += d
         d += _QV
-        self.data = D
 
     def update(self, index: np.ndarray, xyxy: np.ndarray) -> None:
-        """filterpy's update (Joseph form) of the tracks ``index`` with ``(M, 4)`` boxes."""
+        """filterpy's update of the tracks ``index`` with ``(M, 4)`` boxes (its Joseph form, closed form per block)."""
         index = np.asarray(index, dtype=np.int64).reshape(-1)
-        z = xyxy_to_z(xyxy)
+        z = _xyxy_to_z(np.asarray(xyxy, dtype=np.float64).reshape(-1, 4))
         if len(z) != len(index):
             raise ShapeError(f"BoxKalmanBank.update: {len(index)} tracks but {len(z)} boxes")
         if not len(index):
             return
         D = self.data[index]
-        pos, vel = D[:, :4], D[:, 4:8]
-        a, b, d = D[:, 8:12], D[:, 12:16], D[:, 16:20]
-        S = a + _RP
-        ka = a / S
-        kb = b / S
-        y = z - pos
-        pos += ka * y
-        vel += kb * y
-        m = 1.0 - ka
-        new_a = m * a * m + _RP * ka * ka
-        new_b = m * (b - kb * a) + _RP * ka * kb
-        new_d = (kb * a - b) * kb - kb * b + d + _RP * kb * kb
-        D[:, 8:12], D[:, 12:16], D[:, 16:20] = new_a, new_b, new_d
+        # per coordinate, with S = var(pos) + R: K = (var(pos), cov(pos, vel)) / S; the
+        # Joseph form filterpy evaluates reduces to var' = R Ka, cov' = R Kb,
+        # var(vel)' = var(vel) - Kb cov(pos, vel)
+        cov = D[:, 8:16].reshape(-1, 2, 4)
+        K = cov / (cov[:, 0] + _RP)[:, None, :]
+        y = z - D[:, :4]
+        D[:, 16:20] -= K[:, 1] * cov[:, 1]
+        D[:, :8] += (K * y[:, None, :]).reshape(-1, 8)
+        D[:, 8:16] = (K * _RP).reshape(-1, 8)
         self.data[index] = D

@@ -21,7 +21,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from ..errors import ShapeError, WorkbenchError
-from .kalman import BoxKalmanBank, x_to_xyxy
+from .kalman import BoxKalmanBank, _x_to_xyxy
 
 __all__ = ["COLUMNS", "Sort", "associate", "iou_matrix"]
 
@@ -32,17 +32,18 @@ _ID, _TSU, _STREAK, _SCORE, _CLS, _SHOWN = range(6)  # columns of Sort._meta
 
 
 def iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``(N, M)`` IoU of boxes ``a`` ``(N, 4)`` and ``b`` ``(M, 4)``, ``x1, y1, x2, y2``."""
-    a = np.asarray(a, dtype=np.float64).reshape(-1, 4)[:, None, :]
-    b = np.asarray(b, dtype=np.float64).reshape(-1, 4)[None, :, :]
-    w = np.maximum(0.0, np.minimum(a[..., 2], b[..., 2]) - np.maximum(a[..., 0], b[..., 0]))
-    h = np.maximum(0.0, np.minimum(a[..., 3], b[..., 3]) - np.maximum(a[..., 1], b[..., 1]))
-    inter = w * h
-    union = ((a[..., 2] - a[..., 0]) * (a[..., 3] - a[..., 1])
-             + (b[..., 2] - b[..., 0]) * (b[..., 3] - b[..., 1]) - inter)  # fmt: skip
-    with np.errstate(divide="ignore", invalid="ignore"):
-        out = inter / union
-    return np.where(union > 0, out, 0.0)
+    """``(N, M)`` IoU of boxes ``a`` ``(N, 4)`` and ``b`` ``(M, 4)``, ``x1, y1, x2, y2`` (0 where
+    the union is empty)."""
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 4)
+    b = np.asarray(b, dtype=np.float64).reshape(-1, 4)
+    lo = np.maximum(a[:, None, :2], b[None, :, :2])
+    hi = np.minimum(a[:, None, 2:], b[None, :, 2:])
+    wh = np.maximum(hi - lo, 0.0)
+    inter = wh[..., 0] * wh[..., 1]
+    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
+    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    union = area_a[:, None] + area_b[None, :] - inter
+    return np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
 
 
 def associate(dets: np.ndarray, trks: np.ndarray, iou_threshold: float = 0.3):
@@ -58,13 +59,13 @@ def associate(dets: np.ndarray, trks: np.ndarray, iou_threshold: float = 0.3):
     if nd == 0 or nt == 0:
         return (np.zeros((0, 2), dtype=np.int64), np.arange(nd), np.arange(nt))
     iou = iou_matrix(dets, trks)
-    a = (iou > iou_threshold).astype(np.int64)
+    a = iou > iou_threshold
     if a.sum(1).max() == 1 and a.sum(0).max() == 1:
-        matches = np.stack(np.where(a), axis=1)
+        matches = np.stack(np.where(a), axis=1)  # every pair above the threshold
     else:
         r, c = linear_sum_assignment(-iou)
         matches = np.stack([r, c], axis=1)
-    matches = matches[iou[matches[:, 0], matches[:, 1]] >= iou_threshold]
+        matches = matches[iou[r, c] >= iou_threshold]
     md = np.zeros(nd, dtype=bool)
     md[matches[:, 0]] = True
     mt = np.zeros(nt, dtype=bool)
@@ -146,22 +147,26 @@ class Sort:
         full = np.zeros((len(d), 6))
         full[:, 4] = 1.0
         full[:, : d.shape[1]] = d
-        finite = np.isfinite(full).all(axis=1)
         det_index = np.arange(len(full))
-        if not finite.all():
+        if not np.isfinite(full).all():
+            finite = np.isfinite(full).all(axis=1)
             self.skipped_nan += int((~finite).sum())
             det_index = det_index[finite]
             full = full[finite]
         self.frame_count += 1
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return self._step(full, det_index)
+
+    def _step(self, full: np.ndarray, det_index: np.ndarray) -> np.ndarray:
 
         # predict (SORT: streak reset for a track already unmatched, then time_since_update += 1)
         self._kf.predict()
         meta = self._meta
         meta[meta[:, _TSU] > 0, _STREAK] = 0
         meta[:, _TSU] += 1
-        pred = x_to_xyxy(self._kf.data)
-        ok = np.isfinite(pred).all(axis=1)
-        if not ok.all():
+        pred = _x_to_xyxy(self._kf.data)
+        if not np.isfinite(pred).all():
+            ok = np.isfinite(pred).all(axis=1)
             self._keep(ok)
             pred = pred[ok]
             meta = self._meta
@@ -193,7 +198,7 @@ class Sort:
         meta[out_mask, _SHOWN] = 1.0
         idx = np.flatnonzero(out_mask)[::-1]
         out = np.empty((len(idx), 8))
-        out[:, :4] = x_to_xyxy(self._kf.data[idx])
+        out[:, :4] = _x_to_xyxy(self._kf.data[idx])
         out[:, TRACK_ID] = meta[idx, _ID]
         out[:, SCORE] = meta[idx, _SCORE]
         out[:, CLASS_ID] = meta[idx, _CLS]
