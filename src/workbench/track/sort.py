@@ -173,11 +173,11 @@ class Sort:
 
         matches, new_dets, _ = associate(full[:, :4], pred, self.iou_threshold)
         mi_d, mi_t = matches[:, 0], matches[:, 1]
-        self._kf.update(mi_t, full[mi_d, :4])
+        matched = full[mi_d]
+        self._kf.update(mi_t, matched[:, :4])
         meta[mi_t, _TSU] = 0
         meta[mi_t, _STREAK] += 1
-        meta[mi_t, _SCORE] = full[mi_d, 4]
-        meta[mi_t, _CLS] = full[mi_d, 5]
+        meta[mi_t, _SCORE:_CLS + 1] = matched[:, 4:6]
         n_old, n_new = len(meta), len(new_dets)
         row_of = np.full(n_old + n_new, -1.0)
         row_of[mi_t] = det_index[mi_d]
@@ -186,22 +186,23 @@ class Sort:
             self._kf.add(full[new_dets, :4])
             new = np.zeros((n_new, 6))
             new[:, _ID] = np.arange(self._next_id, self._next_id + n_new)
-            new[:, _SCORE] = full[new_dets, 4]
-            new[:, _CLS] = full[new_dets, 5]
+            new[:, _SCORE:_CLS + 1] = full[new_dets, 4:6]
             self._next_id += n_new
             meta = self._meta = np.concatenate([meta, new])
 
         tsu = meta[:, _TSU]
-        out_mask = (tsu < 1) & ((meta[:, _STREAK] >= self.min_hits) | (self.frame_count <= self.min_hits))
+        out_mask = tsu < 1
+        if self.frame_count > self.min_hits:
+            out_mask &= meta[:, _STREAK] >= self.min_hits
         if self.return_coasting:
             out_mask |= (tsu >= 1) & (tsu <= self.max_age) & (meta[:, _SHOWN] > 0)
-        meta[out_mask, _SHOWN] = 1.0
+            meta[out_mask, _SHOWN] = 1.0
         idx = np.flatnonzero(out_mask)[::-1]
+        rows = meta[idx]
         out = np.empty((len(idx), 8))
         out[:, :4] = _x_to_xyxy(self._kf.data[idx])
-        out[:, TRACK_ID] = meta[idx, _ID]
-        out[:, SCORE] = meta[idx, _SCORE]
-        out[:, CLASS_ID] = meta[idx, _CLS]
+        out[:, TRACK_ID] = rows[:, _ID]
+        out[:, SCORE:CLASS_ID + 1] = rows[:, _SCORE:_CLS + 1]
         out[:, DET_INDEX] = row_of[idx]
         alive = tsu <= self.max_age
         if not alive.all():
