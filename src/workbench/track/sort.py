@@ -38,7 +38,8 @@ def iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     b = np.asarray(b, dtype=np.float64).reshape(-1, 4)
     lo = np.maximum(a[:, None, :2], b[None, :, :2])
     hi = np.minimum(a[:, None, 2:], b[None, :, 2:])
-    wh = np.maximum(hi - lo, 0.0)
+    wh = hi - lo
+    np.maximum(wh, 0.0, out=wh)
     inter = wh[..., 0] * wh[..., 1]
     area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
     area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
@@ -61,7 +62,7 @@ def associate(dets: np.ndarray, trks: np.ndarray, iou_threshold: float = 0.3):
     iou = iou_matrix(dets, trks)
     a = iou > iou_threshold
     if a.sum(1).max() == 1 and a.sum(0).max() == 1:
-        matches = np.stack(np.where(a), axis=1)  # every pair above the threshold
+        matches = np.argwhere(a)  # every pair above the threshold (row-major, as np.where)
     else:
         r, c = linear_sum_assignment(-iou)
         matches = np.stack([r, c], axis=1)
@@ -70,7 +71,7 @@ def associate(dets: np.ndarray, trks: np.ndarray, iou_threshold: float = 0.3):
     md[matches[:, 0]] = True
     mt = np.zeros(nt, dtype=bool)
     mt[matches[:, 1]] = True
-    return matches.astype(np.int64), np.flatnonzero(~md), np.flatnonzero(~mt)
+    return matches, np.flatnonzero(~md), np.flatnonzero(~mt)
 
 
 class Sort:
