@@ -37,6 +37,22 @@ def _draw_box(ax: Axes, box: Box3D, color: str, dashed: bool, label: str | None)
     ax.plot([box.center[0], tip[0]], [box.center[1], tip[1]], color=color, linewidth=1.0)
 
 
+def _finish_bev(ax: Axes, extent, legend: bool, title: str | None,
+                title_size: float | None = None) -> Axes:
+    """Equal aspect, axis labels of the sensor frame, optional extent, legend and title."""
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m, forward)")
+    ax.set_ylabel("y (m, left)")
+    if extent is not None:
+        ax.set_xlim(extent[0], extent[1])
+        ax.set_ylim(extent[2], extent[3])
+    if legend:
+        ax.legend(loc="upper right", fontsize=7)
+    if title:
+        ax.set_title(title, **({} if title_size is None else {"fontsize": title_size}))
+    return ax
+
+
 def plot_bev(
     points: np.ndarray,
     pred: Sequence[Box3D] = (),
@@ -83,17 +99,7 @@ def plot_bev(
         lab = {"tp": "cluster (match)", "fp": "cluster (false)", "ignored": "cluster (ignored)"}[st]
         _draw_box(ax, b, STATUS_COLORS[st], False, None if lab in seen else lab)
         seen.add(lab)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m, forward)")
-    ax.set_ylabel("y (m, left)")
-    if extent is not None:
-        ax.set_xlim(extent[0], extent[1])
-        ax.set_ylim(extent[2], extent[3])
-    if seen:
-        ax.legend(loc="upper right", fontsize=7)
-    if title:
-        ax.set_title(title)
-    return ax
+    return _finish_bev(ax, extent, bool(seen), title)
 
 
 def plot_sweep(

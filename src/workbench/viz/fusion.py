@@ -10,7 +10,7 @@ import numpy as np
 from matplotlib.axes import Axes
 
 from ..types import Box3D, Detections2D
-from .bev import _draw_box
+from .bev import _draw_box, _finish_bev
 
 __all__ = ["LABEL_STATUS_COLORS", "label_colors", "plot_extrinsic_error", "plot_fusion",
            "plot_labelled_bev", "plot_tresh_curve"]
@@ -117,17 +117,7 @@ def plot_labelled_bev(points: np.ndarray, boxes: Sequence[Box3D], gt: Sequence[B
         text = lab if status is None else f"{lab} ({status[k]})"
         if lab != "Unknown" or status is not None:
             ax.text(b.center[0], b.center[1] + 0.3, text, fontsize=6, color=cols.get(lab, "k"))
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m, forward)")
-    ax.set_ylabel("y (m, left)")
-    if extent is not None:
-        ax.set_xlim(extent[0], extent[1])
-        ax.set_ylim(extent[2], extent[3])
-    if seen:
-        ax.legend(loc="upper right", fontsize=7)
-    if title:
-        ax.set_title(title, fontsize=9)
-    return ax
+    return _finish_bev(ax, extent, bool(seen), title, title_size=9)
 
 
 def plot_tresh_curve(sweep: Mapping[str, Mapping[str, Sequence[float]]], chosen: float | None = None,
