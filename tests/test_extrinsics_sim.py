@@ -123,12 +123,18 @@ def rec_refined(recording):
     frames = [(rec.image(ii), rec.cloud(ci)) for ci, ii, _ in rec.pair_frames().pairs]
     assert len(frames) == 3
     T0 = _guess(T_true, 0)
-    return T_true, T0, refine_extrinsics(frames, cam, T0, seed=0)
+    return T_true, T0, refine_extrinsics(frames, cam, T0, seed=0, **RENDERED)
 
 
-def test_refine_on_a_recording_reports_what_it_cannot_fix(rec_refined):
-    # three frames of one room (only the people move): the crate outlines fix the rotation
-    # better than the guess, not the translation to 2 cm; the uncertainty says so
+#: The refine's options for a rendered room: its crates and walls differ in colour more than
+#: in brightness (colour edges), the crate tops fix the height (edges between scan lines), and
+#: its LiDAR intensity has no texture (intensity steps of 6 noise sigmas, not 4).
+RENDERED = {"colour": True, "across_weight": 1.0, "edge_kwargs": {"intensity_factor": 6.0}}
+
+
+def test_refine_on_a_recording_brackets_and_flags(rec_refined):
+    # three frames of one room (only the people move): better than the guess, the real error
+    # within 3 sigma, and an axis off by more than 2 cm named poorly constrained
     T_true, T0, res = rec_refined
     rot, trans, x = transform_error(res.T_cam_lidar, T_true)
     rot0, _, _ = transform_error(T0, T_true)
@@ -138,8 +144,6 @@ def test_refine_on_a_recording_reports_what_it_cannot_fix(rec_refined):
         assert abs(err) <= 0.02 or name in res.poorly_constrained, (name, err)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 5 target (0.3 deg, 2 cm) not met by the refine on "
-                                       "a generated room recording (see the refine's docstring)")
 def test_refine_on_a_recording_meets_the_target(rec_refined):
     T_true, _, res = rec_refined
     rot, trans, _ = transform_error(res.T_cam_lidar, T_true)
@@ -151,7 +155,8 @@ def test_cli_refine_on_the_recording_folder(recording, capsys):
     T0 = _guess(T_true, 1)
     init = " ".join(f"{v:.12g}" for v in T0[:3].ravel())
     rc = main(["calibrate", "extrinsics", "--method", "refine", str(recording), "--init", init,
-               "--json", "--no-export", "--bootstrap", "2"])
+               "--json", "--no-export", "--bootstrap", "2", "--colour-edges",
+               "--across-weight", "1", "--intensity-factor", "6"])
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     rot, trans, _ = transform_error(np.array(out["T_cam_lidar"]), T_true)

@@ -217,11 +217,52 @@ def _across_line_edges(p, r, lines, az, keep, step, depth_jump, depth_jump_rel, 
     return _edge_between(p[near], p[far], r[near], r[far])
 
 
+def _intensity_steps(I_: np.ndarray, r: np.ndarray, link: np.ndarray, m: int,
+                     jump: float | None, factor: float, w: int) -> np.ndarray:
+    """Indices ``i`` of the intensity steps between points ``i`` and ``i + 1`` of a scan line.
+
+    The step at ``i`` is the difference of the mean intensities of the ``w`` points on each
+    side (``i-w+1..i`` and ``i+1..i+w``, a chain of neighbours on one smooth surface: ranges
+    within 3 % of each other's). It is kept when it exceeds ``jump`` (default: ``factor``
+    times the noise of such a difference, from the robust spread of the neighbour-to-neighbour
+    differences) and is the largest of its neighbours (one edge per step, not ``w``). A single
+    difference with a 4-sigma threshold fires on noise about once every 150 pairs; the mean of
+    ``w`` points on each side with a 6-sigma threshold almost never does.
+    """
+    w = max(int(w), 1)
+    if m < 2 * w + 1:
+        return np.zeros(0, np.int64)
+    lk = link[:m - 1]
+    # chain[i]: points i-w+1 .. i+w are consecutive neighbours on one smooth surface
+    ok_pair = lk & (np.abs(r[1:] - r[:-1]) <= 0.03 * np.minimum(r[1:], r[:-1]))
+    c = np.concatenate([[0], np.cumsum(~ok_pair)])  # c[j]: broken pairs before pair j
+    i = np.arange(w - 1, m - w)
+    chain = (c[i + w] - c[i - w + 1]) == 0
+    chain &= np.abs(r[i + w] - r[i - w + 1]) <= 0.03 * np.minimum(r[i + w], r[i - w + 1])
+    cs = np.concatenate([[0.0], np.cumsum(I_)])
+    left = (cs[i + 1] - cs[i - w + 1]) / w
+    right = (cs[i + w + 1] - cs[i + 1]) / w
+    step = np.where(chain, np.abs(right - left), 0.0)
+    if jump is None:
+        d = (I_[1:] - I_[:-1])[ok_pair]
+        if len(d) < 10:
+            return np.zeros(0, np.int64)
+        sigma = 1.4826 * float(np.median(np.abs(d - np.median(d)))) / np.sqrt(2.0)
+        # intensities quantised to integers (or 0.01) with little noise: the MAD can be 0
+        q = float(np.min(np.abs(d[d != 0]))) if (d != 0).any() else 1.0
+        sigma = max(sigma, q / np.sqrt(12.0))
+        jump = factor * sigma * np.sqrt(2.0 / w)
+    prev = np.concatenate([[0.0], step[:-1]])
+    nxt = np.concatenate([step[1:], [0.0]])
+    keep = (step > jump) & (step >= prev) & (step > nxt)
+    return i[keep]
+
+
 def lidar_edge_points(cloud: Cloud | np.ndarray, *, depth_jump: float = 0.5,
                       depth_jump_rel: float = 0.1, intensity_jump: float | None = None,
                       max_range: float = 60.0, min_range: float = 1.0, across: bool = False,
-                      unbiased: bool = True, intensity_factor: float = 4.0
-                      ) -> tuple[np.ndarray, np.ndarray]:
+                      unbiased: bool = True, intensity_factor: float = 4.0,
+                      intensity_window: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """Depth and intensity discontinuities of a scan.
 
     Along each scan line (:func:`scan_lines`), neighbouring points ``a, b`` (angular gap at
@@ -229,9 +270,9 @@ def lidar_edge_points(cloud: Cloud | np.ndarray, *, depth_jump: float = 0.5,
     more than ``max(depth_jump, depth_jump_rel * min(r_a, r_b))``, the near side is flat over
     two points and the far side lies beyond; the edge is put at the near range on the ray half
     way between the two (``unbiased``; else the near point itself, which lies inside the
-    occluding object by up to one angular step). They form an intensity edge when their ranges
-    agree within 2 % and their intensities differ by more than ``intensity_jump`` with each
-    side flat; the midpoint is kept. With ``across``, depth edges between neighbouring scan
+    occluding object by up to one angular step). An intensity edge is a step between the mean
+    intensities of ``intensity_window`` points on either side, on one smooth surface
+    (:func:`_intensity_steps`); the midpoint of the pair is kept. With ``across``, depth edges between neighbouring scan
     lines too (:func:`_across_line_edges`).
 
     Parameters
@@ -241,9 +282,10 @@ def lidar_edge_points(cloud: Cloud | np.ndarray, *, depth_jump: float = 0.5,
     depth_jump, depth_jump_rel : float
         Absolute (m) and relative range step of a depth edge.
     intensity_jump : float, optional
-        Intensity step of an intensity edge (same unit as the field); default:
-        ``intensity_factor`` times the median absolute step between neighbours on smooth
-        surfaces. Intensity edges need an ``intensity`` field.
+        Step between the two window means of an intensity edge (same unit as the field);
+        default: ``intensity_factor`` times the noise of that difference (estimated from the
+        neighbour-to-neighbour differences on smooth surfaces). Intensity edges need an
+        ``intensity`` field.
     max_range, min_range : float
         Points outside this range (m) are ignored.
     across : bool
@@ -251,7 +293,11 @@ def lidar_edge_points(cloud: Cloud | np.ndarray, *, depth_jump: float = 0.5,
     unbiased : bool
         Depth edges half way to the far return (see above).
     intensity_factor : float
-        See ``intensity_jump`` (8 drops KITTI's lane markings and loses its rotation).
+        See ``intensity_jump``: 4 keeps KITTI's lane markings; a generated scan whose
+        intensity has no texture is better with 6 (fewer steps from noise).
+    intensity_window : int
+        Points averaged on each side of an intensity step (1: single differences, which
+        fire on noise about once every 150 pairs at 4 sigma).
 
     Returns
     -------
@@ -330,21 +376,8 @@ def lidar_edge_points(cloud: Cloud | np.ndarray, *, depth_jump: float = 0.5,
         out.append(e)
         kinds.append(np.full(len(e), 2, np.int64))
     if inten is not None:
-        I_ = np.asarray(inten, dtype=np.float64).reshape(-1)[idx]
-        dI = np.abs(I_[1:] - I_[:-1])
-        flat = near & (np.abs(ra - rb) < 0.02 * rmin)
-        thr = intensity_jump
-        if thr is None:
-            thr = intensity_factor * float(np.median(dI[flat])) if flat.any() else np.inf
-            thr = max(thr, 1e-6)
-        i = np.flatnonzero(flat & (dI > thr))
-        lo, hi = i - 1, i + 2
-        ok = linked(lo, hi) & smooth(lo, hi, 0.03)
-        ic = np.clip(i, 1, m - 3)
-        # a clean step: each side is flat in intensity compared with the step
-        step_i = dI[ic]
-        ok &= (np.abs(I_[ic] - I_[ic - 1]) < step_i / 2) & (np.abs(I_[ic + 1] - I_[ic + 2]) < step_i / 2)
-        ie = i[ok]
+        ie = _intensity_steps(np.asarray(inten, dtype=np.float64).reshape(-1)[idx], r, link,
+                              m, intensity_jump, intensity_factor, intensity_window)
         mid = 0.5 * (p[ie] + p[ie + 1])
         out.append(mid)
         kinds.append(np.ones(len(mid), np.int64))
@@ -587,8 +620,8 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
                       restart_deg: float = 0.5, restart_m: float = 0.05, seed: int = 0,
                       min_frames: int = MIN_REFINE_FRAMES, max_points_per_frame: int = 6000,
                       poor_rot_deg: float = POOR_ROT_DEG, poor_trans_m: float = POOR_TRANS_M,
-                      edge_kwargs: dict | None = None, progress: bool = False
-                      ) -> ExtrinsicsResult:
+                      edge_kwargs: dict | None = None, colour: bool = False,
+                      progress: bool = False) -> ExtrinsicsResult:
     """Refine ``T_cam_lidar`` without a target by aligning LiDAR discontinuities with image
     edges over several frames (module doc for the cost and the uncertainty).
 
@@ -677,11 +710,12 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
         n_depth += int((kind != 1).sum())
         n_int += int((kind == 1).sum())
         if orient is None:
-            groups = [(e, image_edge_distance(img), 1.0)]
+            groups = [(e, image_edge_distance(img, colour=colour), 1.0)]
         else:
-            groups = [(e[kind != 2], image_edge_distance(img, across_rows=orient), 1.0)]
+            groups = [(e[kind != 2], image_edge_distance(img, across_rows=orient, colour=colour),
+                        1.0)]
             if across_weight > 0:
-                groups.append((e[kind == 2], image_edge_distance(img, along_rows=orient),
+                groups.append((e[kind == 2], image_edge_distance(img, along_rows=orient, colour=colour),
                                across_weight))
         for ge, gf, gw in groups:
             edges.append(ge)

@@ -44,6 +44,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                                 "(default one square)")
     p.add_argument("--pairs", metavar="FILE", help="points method: CSV (u,v,x,y,z) or JSON pairs")
     p.add_argument("--bootstrap", type=int, default=20, help="refine: bootstrap repetitions")
+    p.add_argument("--colour-edges", action="store_true",
+                   help="refine: image edges of the strongest colour channel (rendered scenes "
+                        "whose objects differ in colour more than in brightness)")
+    p.add_argument("--across-weight", type=float, default=0.0, metavar="W",
+                   help="refine: weight of the depth edges between scan lines (tops and bottoms "
+                        "of objects; 0: not used)")
+    p.add_argument("--intensity-factor", type=float, default=None, metavar="F",
+                   help="refine: an intensity edge is a step of F noise sigmas (default 4; 6 "
+                        "for a scan whose intensity has no texture)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="calibration",
                    help="folder of the exported files (default calibration/)")
@@ -151,10 +160,18 @@ def run(args: argparse.Namespace) -> int:
             if T_init is None:
                 raise WorkbenchError("--method refine needs a starting guess: --init "
                                      "\"12 numbers\" (row-major 3x4 T_cam_lidar)")
+            if not args.across_weight >= 0 or (args.intensity_factor is not None
+                                              and not args.intensity_factor > 0):
+                raise WorkbenchError("--across-weight must be >= 0 and --intensity-factor > 0, "
+                                     f"got {args.across_weight} and {args.intensity_factor}")
             from ..camera.extrinsics_refine import refine_extrinsics
 
             res = refine_extrinsics(frames, camera, T_init, frame_names=names,
-                                    n_bootstrap=args.bootstrap, seed=args.seed)
+                                    n_bootstrap=args.bootstrap, seed=args.seed,
+                                    colour=args.colour_edges,
+                                    across_weight=args.across_weight,
+                                    edge_kwargs=None if args.intensity_factor is None else
+                                    {"intensity_factor": args.intensity_factor})
     except ExtrinsicsError as exc:
         print(f"workbench calibrate extrinsics: cannot calibrate: {exc}", file=sys.stderr)
         return 1
