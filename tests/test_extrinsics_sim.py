@@ -217,3 +217,13 @@ def test_textured_lidar_intensity_on_a_board_is_its_black_and_white():
     black = np.abs(ratio - 0.04 / 0.7) < 0.03
     white = np.abs(ratio - 0.92 / 0.7) < 0.03
     assert black.mean() > 0.25 and white.mean() > 0.25 and (black | white).mean() > 0.9
+
+
+@pytest.mark.parametrize("flag, value", [("--across-weight", "-1"), ("--intensity-factor", "0")])
+def test_cli_refine_rejects_bad_edge_options(recording, capsys, flag, value):
+    T0 = _guess(_rec_truth(recording), 1)
+    init = " ".join(f"{v:.12g}" for v in T0[:3].ravel())
+    rc = main(["calibrate", "extrinsics", "--method", "refine", str(recording), "--init", init,
+               "--no-export", flag, value])
+    assert rc == 2
+    assert flag in capsys.readouterr().err

@@ -41,24 +41,26 @@ restarts setting the held axes off by ``guess_sigma_m`` so that their sigma incl
 guess that far off does to them.
 
 Measured (seeded guesses 2 degrees / 5 cm off for generated scenes, 1-2 degrees / 3-5 cm off
-KITTI's own ``Tr_velo_to_cam``; default options; see the report of issue 5):
+KITTI's own ``Tr_velo_to_cam``; see the report of issue 5):
 
 - generated rectangles-and-striped-floor scenes of the tests (32 rings, 3 frames; 3 scenes x
-  10 guesses): rotation error median 0.10-0.13 degrees, max 0.21; translation median
-  1.1-1.7 cm, max 3.0 cm (27/30 within 2 cm; the misses are the camera-y axis, then flagged);
-  real error within 3 sigma in 30/30.
-- KITTI 000001 + 000002 (10 guesses): rotation error median 0.20 degrees, max 0.29 (10/10
-  within 0.5); the translation is not observable from these two frames (from the truth the
-  free solve runs 10-30 cm off; one highway frame with a scan that is not motion-compensated):
-  it is held at the guess and flagged (error = the guess's, 3-5 cm); real error within
-  3 sigma in 10/10.
-- a generated room recording (``workbench sim --camera``, HDL-64, 3 frames of one room):
-  rotation 0.2-0.7 degrees, translation 3-5 cm, flagged; the 0.3 degree / 2 cm target is not
-  met there. Over scene seeds 7, 1, 2, 3 x 2 guesses: rotation median 0.91 degrees (0.23-1.90),
-  translation median 5.0 cm (2.8-5.0; held axes). With the LiDAR intensity following the
-  camera's albedo texture (``scan(..., textured=True)``; not what ``workbench sim`` writes):
-  rotation median 0.35 degrees (0.09-1.18), translation median 2.8 cm (0.5-5.4), 2/8 within
-  the target, and 2/8 with an axis off by more than 2 cm that is not flagged.
+  10 guesses, default options): rotation error median 0.14 degrees, max 0.28; translation
+  median 1.4 cm, max 3.0 cm (25/30 within 0.3 degrees and 2 cm); real error within 3 sigma in
+  28/30.
+- KITTI 000001 + 000002 (10 guesses, default options): rotation error median 0.22 degrees,
+  max 0.28 (10/10 within 0.5); the translation is not observable from these two frames (from
+  the truth the free solve runs 10-30 cm off; one highway frame with a scan that is not
+  motion-compensated, and distant edges that trade a translation for a rotation): it is held at
+  the guess and flagged (error median 4.2 cm, 1/10 within 3 cm); real error within 3 sigma in
+  10/10.
+- generated room recordings (``workbench sim --camera``, HDL-64, 3 frames of one room; scene
+  seeds 7, 1, 2, 3 x 2 guesses) with the options for a rendered scene (``colour=True``: its
+  crates and walls differ in colour, hardly in grey; ``across_weight=1``: the crate tops fix
+  the height; ``intensity_factor=6``: its intensity has no texture): rotation median 0.19
+  degrees (max 0.25, 8/8 within 0.3), translation median 2.8 cm (0.6-4.8; 4/8 within 2 cm,
+  the others hold the camera-y axis at the guess and say so, one has its z axis 2.3 cm off
+  without a flag); real error within 3 sigma in 6/8. With the default options: rotation median
+  0.87 degrees, translation 5.0 cm (the grey image hardly shows the crate tops).
 
 Scan lines: a ``ring`` field when the cloud has one; else, for a cloud in scan order (KITTI's
 velodyne files), a new line starts where the azimuth wraps; else rings are the clusters of the
