@@ -227,9 +227,9 @@ def _intensity_steps(I_: np.ndarray, r: np.ndarray, link: np.ndarray, m: int,
     side (``i-w+1..i`` and ``i+1..i+w``, a chain of neighbours on one smooth surface: ranges
     within 3 % of each other's). It is kept when it exceeds ``jump`` (default: ``factor``
     times the noise of such a difference, from the robust spread of the neighbour-to-neighbour
-    differences) and is the largest of its neighbours (one edge per step, not ``w``). A single
-    difference with a 4-sigma threshold fires on noise about once every 150 pairs; the mean of
-    ``w`` points on each side with a 6-sigma threshold almost never does.
+    differences) and is the largest of its neighbours (one edge per step, not ``w``). A slow
+    intensity ramp (the incidence angle changing over a floor) also passes a 4-sigma test of the
+    means: on a scan without texture use a larger ``factor``.
     """
     w = max(int(w), 1)
     if m < 2 * w + 1:
@@ -298,8 +298,7 @@ def lidar_edge_points(cloud: Cloud | np.ndarray, *, depth_jump: float = 0.5,
         See ``intensity_jump``: 4 keeps KITTI's lane markings; a generated scan whose
         intensity has no texture is better with 6 (fewer steps from noise).
     intensity_window : int
-        Points averaged on each side of an intensity step (1: single differences, which
-        fire on noise about once every 150 pairs at 4 sigma).
+        Points averaged on each side of an intensity step (1: single differences).
 
     Returns
     -------
