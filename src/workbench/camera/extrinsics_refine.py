@@ -274,8 +274,8 @@ def lidar_edge_points(cloud: Cloud | np.ndarray, *, depth_jump: float = 0.5,
     way between the two (``unbiased``; else the near point itself, which lies inside the
     occluding object by up to one angular step). An intensity edge is a step between the mean
     intensities of ``intensity_window`` points on either side, on one smooth surface
-    (:func:`_intensity_steps`); the midpoint of the pair is kept. With ``across``, depth edges between neighbouring scan
-    lines too (:func:`_across_line_edges`).
+    (:func:`_intensity_steps`); the midpoint of the pair is kept. With ``across``, depth edges
+    between neighbouring scan lines too (:func:`_across_line_edges`).
 
     Parameters
     ----------
@@ -420,9 +420,10 @@ def image_edge_distance(image: np.ndarray, *, blur: float = 1.0, low: float | No
     """Distance (px) from every pixel to the nearest image edge.
 
     Edges: Canny on the Sobel gradient of the grey image (with ``colour``: per pixel of the
-    BGR channel with the strongest gradient) after a Gaussian blur, connected fragments shorter than ``min_length`` px
-    dropped (foliage, texture), optionally only the edges of one orientation. The distance is
-    to the subpixel edge line (:func:`_subpixel_distance`) unless ``subpixel`` is False.
+    BGR channel with the strongest gradient) after a Gaussian blur, connected fragments shorter
+    than ``min_length`` px dropped (foliage, texture), optionally only the edges of one
+    orientation. The distance is to the subpixel edge line (:func:`_subpixel_distance`) unless
+    ``subpixel`` is False.
 
     Parameters
     ----------
@@ -661,6 +662,14 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
         Seed of the point subsampling, the restarts and the bootstrap.
     max_points_per_frame : int
         Edge points kept per frame (random subset) to bound the cost of one evaluation.
+    edge_kwargs : dict, optional
+        Options of :func:`lidar_edge_points` (``intensity_factor``, ``depth_jump``, ...).
+    colour : bool
+        Image edges of the strongest colour channel (:func:`image_edge_distance`): for scenes
+        whose objects differ in colour more than in brightness (a rendered room); grey (the
+        default) on KITTI, where colour adds texture edges.
+    progress : bool
+        Progress bars over the starts and the uncertainty solves.
 
     Returns
     -------
@@ -713,10 +722,11 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
         if orient is None:
             groups = [(e, image_edge_distance(img, colour=colour), 1.0)]
         else:
-            groups = [(e[kind != 2], image_edge_distance(img, across_rows=orient, colour=colour),
-                        1.0)]
+            groups = [(e[kind != 2],
+                       image_edge_distance(img, across_rows=orient, colour=colour), 1.0)]
             if across_weight > 0:
-                groups.append((e[kind == 2], image_edge_distance(img, along_rows=orient, colour=colour),
+                groups.append((e[kind == 2],
+                               image_edge_distance(img, along_rows=orient, colour=colour),
                                across_weight))
         for ge, gf, gw in groups:
             edges.append(ge)
