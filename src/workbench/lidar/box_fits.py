@@ -65,11 +65,12 @@ LSHAPE_CRITERIA = ("area", "closeness", "variance")
 _CHUNK = 1 << 22  # projected values computed at once (angles x points)
 
 
-def _finite_xyz(points: np.ndarray) -> np.ndarray:
+def _finite_xyz(points: np.ndarray, what: str = "a box") -> np.ndarray:
+    """The finite rows of an (N, 3) cluster as float64; ShapeError naming ``what`` if none."""
     pts = check_points(points)
     pts = pts[np.isfinite(pts).all(axis=1)]
     if len(pts) == 0:
-        raise ShapeError("a box needs at least one finite point, got none")
+        raise ShapeError(f"{what} needs at least one finite point, got none")
     return pts.astype(np.float64)
 
 

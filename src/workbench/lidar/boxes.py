@@ -31,9 +31,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..errors import ParamsError, ShapeError
+from ..errors import ParamsError
 from ..types import Box3D, check_points
-from .box_fits import lshape_box, min_area_box, pca_box
+from .box_fits import _finite_xyz, lshape_box, min_area_box, pca_box
 
 __all__ = ["FITS", "aabb", "fit_box", "fit_boxes", "obb_angles", "obb_step_search"]
 
@@ -43,14 +43,6 @@ FITS = ("step", "aabb", "pca", "min_area", "lshape")
 #: Areas closer than this (relative) count as a tie: angles that tie exactly
 #: (a rectangle aligned at 30 and at 120 degrees) must not be told apart by rounding.
 _TIE_RTOL = 1e-9
-
-
-def _cluster_points(points: np.ndarray) -> np.ndarray:
-    pts = check_points(points)
-    pts = pts[np.isfinite(pts).all(axis=1)]
-    if len(pts) == 0:
-        raise ShapeError("a box needs at least one finite point, got none")
-    return pts.astype(np.float64)
 
 
 def aabb(points: np.ndarray, *, deployed_size: bool = False, frame: str = "lidar") -> Box3D:
@@ -79,7 +71,7 @@ def aabb(points: np.ndarray, *, deployed_size: bool = False, frame: str = "lidar
     >>> aabb(np.array([[1.0, 2, 0], [3, 3, 1]]), deployed_size=True).size.tolist()
     [3.0, 3.0, 1.0]
     """
-    pts = _cluster_points(points)
+    pts = _finite_xyz(points)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     size = hi.copy() if deployed_size else hi - lo
     return Box3D(center=(lo + hi) / 2.0, size=size, yaw=0.0, frame=frame)
@@ -159,7 +151,7 @@ def obb_step_search(
     >>> round(float(np.degrees(box.yaw)), 6), box.size.round(6).tolist()
     (-30.0, [2.0, 1.0, 0.0])
     """
-    pts = _cluster_points(points)
+    pts = _finite_xyz(points)
     reported, applied = obb_angles(step, deployed_odd_step=deployed_odd_step)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     center = (lo + hi) / 2.0

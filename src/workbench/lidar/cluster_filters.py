@@ -31,7 +31,7 @@ import numpy as np
 from ..errors import ParamsError, ShapeError
 from ..geometry import polygon_area
 from ..types import check_points
-from .box_fits import hull_xy
+from .box_fits import _finite_xyz, hull_xy
 
 __all__ = [
     "ClusterFilterResult",
@@ -44,11 +44,7 @@ __all__ = [
 
 
 def _finite(points: np.ndarray) -> np.ndarray:
-    pts = check_points(points)
-    pts = pts[np.isfinite(pts).all(axis=1)].astype(np.float64)
-    if len(pts) == 0:
-        raise ShapeError("a cluster needs at least one finite point, got none")
-    return pts
+    return _finite_xyz(points, "a cluster")
 
 
 def pca_length(points: np.ndarray) -> float:
