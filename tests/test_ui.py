@@ -449,3 +449,19 @@ def test_deployed_view_needs_poses(recording):
     with pytest.raises(DataMissingError, match="poses.csv"):
         LidarTuner(recording, deployed=True)
     assert not LidarTuner(recording).deployed  # no poses: the single-frame view
+
+
+def test_show_export_names_the_files_or_the_failure(tmp_path):
+    from workbench.ui.widgets import show_export
+
+    status = w.HTML()
+    show_export(status, lambda: {"a": tmp_path / "a&b.yaml", "b": tmp_path / "c.yaml"},
+                lambda out: "read back 3")
+    assert status.value == (f"wrote <code>{tmp_path}/a&amp;b.yaml</code>, "
+                            f"<code>{tmp_path}/c.yaml</code>: read back 3")
+
+    def fails():
+        raise ParamsError("clustering_node.step: expected an int, got 'x'")
+
+    show_export(status, fails)
+    assert "export failed" in status.value and "expected an int, got &#x27;x&#x27;" in status.value

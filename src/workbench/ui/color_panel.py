@@ -30,6 +30,7 @@ from ..errors import WorkbenchError
 from ..evaluate import Eval2D, evaluate_2d
 from ..viz.detection import draw_detections, draw_mask
 from .detection_panel import Frames2D, png_bytes
+from .widgets import show_export
 
 __all__ = ["ColorPanel"]
 
@@ -225,10 +226,4 @@ class ColorPanel:
         return read_color_config(paths["ranges"], paths.get("labels"))
 
     def _on_export(self) -> None:
-        try:
-            paths = self.export()
-        except (WorkbenchError, OSError) as exc:
-            self.export_status.value = f"<span style='color:{_RED}'>export failed: {exc}</span>"
-            return
-        self.export_status.value = "wrote " + ", ".join(f"<code>{p}</code>"
-                                                         for p in paths.values())
+        show_export(self.export_status, self.export)

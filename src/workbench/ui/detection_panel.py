@@ -38,12 +38,11 @@ from ..params.rosyaml import ParamsFile
 from ..sample import sample_params_path
 from ..types import Detections2D
 from ..viz.detection import draw_detections, figure_png, plot_class_counts, plot_pr_curve
-from .widgets import ParamPanel
+from .widgets import ParamPanel, show_export
 
 __all__ = ["CURVE_FLOOR", "KITTI_TO_COCO", "DetectionPanel", "Frame2D", "Frames2D",
            "png_bytes", "tuned_detector_params"]
 
-_RED = "#d62728"
 #: Confidence floor of the candidates kept for the PR curve (an ONNX detector's decode).
 CURVE_FLOOR = 0.05
 #: KITTI label types -> COCO class names (what a COCO detector reports for them).
@@ -476,9 +475,4 @@ class DetectionPanel:
         return out
 
     def _on_export(self) -> None:
-        try:
-            out = self.export()
-        except (WorkbenchError, OSError) as exc:
-            self.export_status.value = f"<span style='color:{_RED}'>export failed: {exc}</span>"
-            return
-        self.export_status.value = f"wrote <code>{out}</code>"
+        show_export(self.export_status, self.export)

@@ -48,7 +48,7 @@ from ..io.extrinsics import (
 from ..params.schema import NodeParams, param
 from ..types import Cloud
 from ..viz.camera import depth_overlay_image, plot_overlay_pair, project_lidar
-from .widgets import ParamPanel
+from .widgets import ParamPanel, show_export
 
 __all__ = ["EdgeAlignment", "ExtrinsicsPanel", "PoseOffsets", "edge_alignment_cost",
            "pose_from_offsets"]
@@ -419,10 +419,4 @@ class ExtrinsicsPanel:
                                  child=self.child)
 
     def _on_export(self) -> None:
-        try:
-            paths = self.export()
-        except (WorkbenchError, OSError) as exc:
-            self.export_status.value = f"<span style='color:{_RED}'>export failed: {exc}</span>"
-            return
-        self.export_status.value = "wrote " + ", ".join(f"<code>{p}</code>"
-                                                         for p in paths.values())
+        show_export(self.export_status, self.export)

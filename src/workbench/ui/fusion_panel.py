@@ -32,11 +32,10 @@ from ..fusion.projection import project_boxes_deployed
 from ..params.rosyaml import ParamsFile
 from ..params.schema import DetectionMatcherParams
 from ..sample import sample_params_path
-from .widgets import ParamPanel
+from .widgets import ParamPanel, show_export
 
 __all__ = ["FusionPanel", "tuned_matcher_params"]
 
-_RED = "#d62728"
 
 
 def tuned_matcher_params(pf: ParamsFile, mp: DetectionMatcherParams,
@@ -277,11 +276,8 @@ class FusionPanel:
         return out
 
     def _on_export(self) -> None:
-        try:
-            out = self.export()
+        def read_back(out) -> str:
             back = ParamsFile.load(out).node_params(DetectionMatcherParams, self.namespace)
-        except (WorkbenchError, OSError) as exc:
-            self.export_status.value = f"<span style='color:{_RED}'>export failed: {exc}</span>"
-            return
-        self.export_status.value = (f"wrote <code>{out}</code>: read back tresh {back.tresh:g}, "
-                                    f"only_match {back.only_match}")
+            return f"read back tresh {back.tresh:g}, only_match {back.only_match}"
+
+        show_export(self.export_status, self.export, read_back)

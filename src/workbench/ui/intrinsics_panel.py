@@ -33,7 +33,7 @@ from ..params import ProjectionParams, projection_params_from_camera
 from ..params.rosyaml import ParamsFile
 from ..sample import sample_params_path
 from ..viz.camera import plot_corners, plot_coverage, plot_undistortion, plot_view_errors
-from .widgets import ParamPanel
+from .widgets import ParamPanel, show_export
 
 __all__ = ["IntrinsicsPanel", "camera_difference_px", "intrinsics_table"]
 
@@ -385,10 +385,4 @@ class IntrinsicsPanel:
         return paths
 
     def _on_export(self) -> None:
-        try:
-            paths = self.export()
-        except (WorkbenchError, OSError) as exc:
-            self.export_status.value = f"<span style='color:{_RED}'>export failed: {exc}</span>"
-            return
-        self.export_status.value = "wrote " + ", ".join(f"<code>{p}</code>"
-                                                         for p in paths.values())
+        show_export(self.export_status, self.export)

@@ -26,12 +26,12 @@ from ..detect.lanes import (
     ground_from_recording,
     lateral_errors,
 )
-from ..errors import DataMissingError, WorkbenchError
+from ..errors import DataMissingError
 from ..geometry import invert_transform
 from ..io.atomic import atomic_write_text
 from ..viz.detection import figure_png
 from .detection_panel import png_bytes
-from .widgets import ParamPanel
+from .widgets import ParamPanel, show_export
 
 __all__ = ["LanePanel", "read_lane_params"]
 
@@ -162,9 +162,4 @@ class LanePanel:
         return out
 
     def _on_export(self) -> None:
-        try:
-            out = self.export()
-        except (WorkbenchError, OSError) as exc:
-            self.export_status.value = f"<span style='color:{_RED}'>export failed: {exc}</span>"
-            return
-        self.export_status.value = f"wrote <code>{out}</code>"
+        show_export(self.export_status, self.export)

@@ -33,7 +33,7 @@ import ipywidgets as w
 import matplotlib.pyplot as plt
 from IPython.display import display
 
-from ..errors import DataMissingError, WorkbenchError
+from ..errors import DataMissingError
 from ..evaluate import (
     BOX_FIT_SPECS,
     compare_box_fits,
@@ -48,7 +48,7 @@ from ..params.rosyaml import ParamsFile
 from ..pipeline import cluster_and_fit, preprocess
 from ..sample import sample_params_path
 from ..viz import plot_bev, plot_sweep
-from .widgets import ParamPanel
+from .widgets import ParamPanel, show_export
 
 __all__ = ["LidarTuner", "plot_box_fits", "unused_clustering", "unused_preprocessing"]
 
@@ -577,9 +577,4 @@ class LidarTuner:
         return out
 
     def _on_export(self) -> None:
-        try:
-            out = self.export(self.export_path.value)
-        except (WorkbenchError, OSError) as exc:
-            self.export_status.value = f"<span style='color:#d62728'>export failed: {exc}</span>"
-            return
-        self.export_status.value = f"wrote <code>{out}</code>"
+        show_export(self.export_status, lambda: self.export(self.export_path.value))

@@ -36,7 +36,7 @@ from ..pipeline import preprocess
 from ..sample import sample_params_path
 from ..types import Cloud
 from ..viz.cloud3d import CloudView
-from .widgets import ParamPanel
+from .widgets import ParamPanel, show_export
 
 __all__ = ["OUTLIER_METHODS", "GROUND_METHODS", "ExtraFilters", "FilterSteps",
            "PreprocessingPanel", "compare_ground_filters", "filter_steps",
@@ -564,9 +564,4 @@ class PreprocessingPanel:
         return out
 
     def _on_export(self) -> None:
-        try:
-            out = self.export(self.export_path.value)
-        except (WorkbenchError, OSError) as exc:
-            self.export_status.value = f"<span style='color:#d62728'>export failed: {exc}</span>"
-            return
-        self.export_status.value = f"wrote <code>{html.escape(str(out))}</code>"
+        show_export(self.export_status, lambda: self.export(self.export_path.value))

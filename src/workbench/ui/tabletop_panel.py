@@ -46,7 +46,7 @@ from ..recognize import (
 )
 from ..types import Cloud
 from ..viz.cloud3d import CloudView
-from .widgets import ParamPanel
+from .widgets import ParamPanel, show_export
 
 __all__ = ["VIEWS", "TabletopInput", "TabletopPanel", "read_tabletop_params",
            "recognition_figure", "write_tabletop_params"]
@@ -489,14 +489,12 @@ class TabletopPanel:
         return write_pick_answer(out, self.answer)
 
     def _on_export(self) -> None:
-        try:
+        def export() -> list:
             out = [self.export()]
             if self.answer is not None:
                 base = Path(self.export_path.value)
                 out.append(self.export_answer(
                     base.with_name(f"output_{self.input.test_scene_num}.yaml")))
-        except (WorkbenchError, OSError) as exc:
-            self.export_status.value = f"<span style='color:{_RED}'>export failed: {exc}</span>"
-            return
-        self.export_status.value = "wrote " + ", ".join(
-            f"<code>{html.escape(str(p))}</code>" for p in out)
+            return out
+
+        show_export(self.export_status, export)

@@ -28,11 +28,10 @@ from ..params.rosyaml import ParamsFile
 from ..params.schema import Tracker2DParams, schema_for
 from ..sample import sample_params_path
 from ..track import runs
-from .widgets import ParamPanel
+from .widgets import ParamPanel, show_export
 
 __all__ = ["TRACKER_KEYS", "TrackingPanel", "tuned_tracker_params"]
 
-_RED = "#d62728"
 TRACKER_KEYS = ("max_iou_distance", "max_age", "n_init", "metric", "matching_threshold", "budget")
 """The tracker nodes' keys users tune (the panel's widgets and the export)."""
 _APPEARANCE = ("metric", "matching_threshold", "budget")
@@ -300,8 +299,7 @@ class TrackingPanel:
         return out
 
     def _on_export(self) -> None:
-        try:
-            out = self.export()
+        def read_back(out) -> str:
             back = ParamsFile.load(out)
             text = []
             for p in (self.params_2d, self.params_3d):
@@ -309,10 +307,9 @@ class TrackingPanel:
                     b = back.node_params(type(p), self.namespace)
                     text.append(f"{type(p).node_name}: max_age {b.max_age}, n_init {b.n_init}, "
                                 f"max_iou_distance {b.max_iou_distance:g}")  # fmt: skip
-        except (WorkbenchError, OSError) as exc:
-            self.export_status.value = f"<span style='color:{_RED}'>export failed: {exc}</span>"
-            return
-        self.export_status.value = f"wrote <code>{out}</code>: read back " + "; ".join(text)
+            return "read back " + "; ".join(text)
+
+        show_export(self.export_status, self.export, read_back)
 
 
 def _f(v) -> str:

@@ -22,13 +22,33 @@ from ..errors import ParamsError, WorkbenchError
 from ..params import NodeParams, ParamSpec, specs
 from ..params.schema import suggest_key
 
-__all__ = ["ParamPanel", "param_widgets", "widget_for"]
+__all__ = ["ParamPanel", "param_widgets", "show_export", "widget_for"]
 
 _STYLE = {"description_width": "170px"}
 _LAYOUT = w.Layout(width="420px")
 _RED = "#d62728"
 _AMBER = "#b8860b"
 _GREY = "#666"
+
+
+def show_export(status: w.HTML, export: Callable[[], object],
+                read_back: Callable[[object], str] | None = None) -> None:
+    """Run a panel's ``export()`` and say in ``status`` what it wrote.
+
+    ``export`` returns a path, a list of paths or a dict of them; ``read_back(out)``, when
+    given, reads the written file back and returns the text shown after the paths. A
+    :class:`WorkbenchError` or ``OSError`` from either is shown in red instead.
+    """
+    try:
+        out = export()
+        note = read_back(out) if read_back is not None else ""
+    except (WorkbenchError, OSError) as exc:
+        status.value = f"<span style='color:{_RED}'>export failed: {html.escape(str(exc))}</span>"
+        return
+    paths = (out.values() if isinstance(out, Mapping)
+             else out if isinstance(out, (list, tuple)) else [out])
+    status.value = ("wrote " + ", ".join(f"<code>{html.escape(str(p))}</code>" for p in paths)
+                    + (f": {note}" if note else ""))
 
 
 def _finite(x: object) -> bool:
