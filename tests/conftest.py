@@ -45,6 +45,18 @@ def _missing(what: str) -> None:
     pytest.skip(what)
 
 
+#: The deployed params file, beside SEMANTICS.md in ../shared/reference/ai4di.
+REFERENCE_PARAMS = shared_data_dir().parent / "reference" / "ai4di" / "launch_params.yaml"
+
+
+@pytest.fixture(scope="session")
+def ref_path() -> Path:
+    """The deployed params file; skips (fails under ``CI=true``) when it is missing."""
+    if not REFERENCE_PARAMS.exists():
+        _missing(f"reference params file missing: {REFERENCE_PARAMS}")
+    return REFERENCE_PARAMS
+
+
 @pytest.fixture
 def shared_file():
     """Return a function ``shared_file("pcl/bun0.pcd") -> Path`` that skips/fails when missing."""

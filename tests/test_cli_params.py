@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -11,20 +10,7 @@ from pathlib import Path
 import pytest
 
 from workbench.cli import main
-from workbench.io.shared import shared_data_dir
 from workbench.params import ParamsFile
-
-IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
-
-
-@pytest.fixture
-def ref_path() -> Path:
-    path = shared_data_dir().parent / "reference" / "ai4di" / "launch_params.yaml"
-    if not path.exists():
-        if IN_CI:
-            pytest.fail(f"reference params file missing: {path} (required when CI=true)")
-        pytest.skip(f"reference params file missing: {path}")
-    return path
 
 
 @pytest.fixture

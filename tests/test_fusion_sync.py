@@ -3,29 +3,20 @@
 from __future__ import annotations
 
 import difflib
-import os
-from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+from conftest import REFERENCE_PARAMS as REF
 
 from workbench.errors import ParamsError, WorkbenchError
 from workbench.fusion import MATCHER_STREAMS, synchronise
 from workbench.params import NODE_SCHEMAS, DetectionMatcherParams, MapLookupParams, ParamsFile
 
-IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
-REF = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "ai4di" / \
-    "launch_params.yaml"
-
 
 @pytest.fixture(scope="module")
-def ref() -> ParamsFile:
-    if not REF.exists():
-        if IN_CI:
-            pytest.fail(f"reference params file missing: {REF} (required when CI=true)")
-        pytest.skip(f"reference params file missing: {REF}")
-    return ParamsFile.load(REF)
+def ref(ref_path) -> ParamsFile:
+    return ParamsFile.load(ref_path)
 
 
 def changed(a: str, b: str) -> tuple[list[str], list[str]]:

@@ -14,7 +14,6 @@ from hypothesis import strategies as st
 from ruamel.yaml import YAML
 
 from workbench.errors import ParamsError
-from workbench.io.shared import shared_data_dir
 from workbench.params import (
     NODE_SCHEMAS,
     ClusteringParams,
@@ -28,22 +27,7 @@ from workbench.params import (
     specs,
 )
 
-IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 NAMESPACES = ["loki_1", "odin_1"]
-
-
-def _missing(what: str) -> None:
-    if IN_CI:
-        pytest.fail(f"{what} (required when CI=true)")
-    pytest.skip(what)
-
-
-@pytest.fixture(scope="module")
-def ref_path() -> Path:
-    path = shared_data_dir().parent / "reference" / "ai4di" / "launch_params.yaml"
-    if not path.exists():
-        _missing(f"reference params file missing: {path}")
-    return path
 
 
 @pytest.fixture(scope="module")

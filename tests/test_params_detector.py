@@ -10,10 +10,9 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
-import os
-from pathlib import Path
 
 import pytest
+from conftest import REFERENCE_PARAMS as REF
 from ruamel.yaml import YAML
 
 from workbench.cli import main
@@ -26,19 +25,12 @@ from workbench.params import (
     specs,
 )
 
-IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
-REF = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "ai4di" / \
-    "launch_params.yaml"
 NAMESPACES = ("loki_1", "odin_1")
 
 
 @pytest.fixture(scope="module")
-def ref() -> ParamsFile:
-    if not REF.exists():
-        if IN_CI:
-            pytest.fail(f"reference params file missing: {REF} (required when CI=true)")
-        pytest.skip(f"reference params file missing: {REF}")
-    return ParamsFile.load(REF)
+def ref(ref_path) -> ParamsFile:
+    return ParamsFile.load(ref_path)
 
 
 @pytest.fixture(scope="module")
@@ -306,15 +298,15 @@ def test_from_dict_takes_dotted_or_attribute_names():
         DetectorParams.from_dict({"detection.thresh": 0.3})
 
 
-def test_cli_set_a_nested_key(tmp_path, capsys):
+def test_cli_set_a_nested_key(ref_path, tmp_path, capsys):
     out = tmp_path / "out.yaml"
-    assert main(["params", "set", str(REF), "detector_node.detection.threshold=0.35",
+    assert main(["params", "set", str(ref_path), "detector_node.detection.threshold=0.35",
                  "detectorv5_node.processed_classes=all", "--namespace", "loki_1",
                  "--out", str(out)]) == 0
-    removed, added = changed_lines(REF.read_text(), out.read_text())
+    removed, added = changed_lines(ref_path.read_text(), out.read_text())
     assert added == ["        threshold: 0.35",
                      '      processed_classes: "all" # put "all" for all classes']
-    assert main(["params", "set", str(REF), "detector_node.detection.threshold=1.5",
+    assert main(["params", "set", str(ref_path), "detector_node.detection.threshold=1.5",
                  "--out", str(tmp_path / "bad.yaml")]) == 1
     assert "loki_1.detector_node.detection.threshold: out of range" in capsys.readouterr().err
     assert not (tmp_path / "bad.yaml").exists()

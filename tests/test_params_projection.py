@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import os
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 import yaml
+from conftest import REFERENCE_PARAMS as REF
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from ruamel.yaml import YAML
@@ -27,9 +26,6 @@ from workbench.params import (
     specs,
 )
 
-IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
-REF = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "ai4di" / \
-    "launch_params.yaml"
 #: The deployed values as SEMANTICS.md states them.
 DEPLOYED_K = [531.7944, 0, 296.3159, 0, 530.179, 255.4285, 0, 0, 1]
 DEPLOYED_D = [-0.4512, 0.7176, -0.0014, 0.0017, -1.2896]
@@ -38,12 +34,8 @@ D_LINE = "      D: [-0.4512, 0.7176, -0.0014, 0.0017, -1.2896]"
 
 
 @pytest.fixture(scope="module")
-def ref() -> ParamsFile:
-    if not REF.exists():
-        if IN_CI:
-            pytest.fail(f"reference params file missing: {REF} (required when CI=true)")
-        pytest.skip(f"reference params file missing: {REF}")
-    return ParamsFile.load(REF)
+def ref(ref_path) -> ParamsFile:
+    return ParamsFile.load(ref_path)
 
 
 def changed_lines(a: str, b: str) -> tuple[list[str], list[str]]:

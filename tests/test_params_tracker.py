@@ -8,10 +8,9 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import os
-from pathlib import Path
 
 import pytest
+from conftest import REFERENCE_PARAMS as REF
 from ruamel.yaml import YAML
 
 from workbench.cli import main
@@ -25,9 +24,6 @@ from workbench.params import (
     specs,
 )
 
-IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
-REF = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "ai4di" / \
-    "launch_params.yaml"
 NAMESPACES = ("loki_1", "odin_1")
 NODES = {"tracker_2d_node": Tracker2DParams,
          "tracker_3d_node_clusters": Tracker3DClustersParams,
@@ -35,12 +31,8 @@ NODES = {"tracker_2d_node": Tracker2DParams,
 
 
 @pytest.fixture(scope="module")
-def ref() -> ParamsFile:
-    if not REF.exists():
-        if IN_CI:
-            pytest.fail(f"reference params file missing: {REF} (required when CI=true)")
-        pytest.skip(f"reference params file missing: {REF}")
-    return ParamsFile.load(REF)
+def ref(ref_path) -> ParamsFile:
+    return ParamsFile.load(ref_path)
 
 
 @pytest.fixture(scope="module")
@@ -138,13 +130,13 @@ def test_apply_in_every_namespace_keeps_model_path_none(ref):
         "      model_path: None\n") == 4  # the unquoted None stays as it was written
 
 
-def test_cli_set_a_tracker_key(tmp_path, capsys):
+def test_cli_set_a_tracker_key(ref_path, tmp_path, capsys):
     out = tmp_path / "out.yaml"
-    assert main(["params", "set", str(REF), "tracker_3d_node_clusters.n_init=2",
+    assert main(["params", "set", str(ref_path), "tracker_3d_node_clusters.n_init=2",
                  "--namespace", "loki_1", "--out", str(out)]) == 0
-    assert changed_lines(REF.read_text(), out.read_text()) == (["      n_init: 3"],
+    assert changed_lines(ref_path.read_text(), out.read_text()) == (["      n_init: 3"],
                                                               ["      n_init: 2"])
-    assert main(["params", "set", str(REF), "tracker_2d_node.metric=manhattan",
+    assert main(["params", "set", str(ref_path), "tracker_2d_node.metric=manhattan",
                  "--out", str(tmp_path / "bad.yaml")]) == 1
     assert "loki_1.tracker_2d_node.metric: expected one of 'euclidean', 'cosine'" in \
         capsys.readouterr().err
