@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
+from test_boxes import rectangle
 
 from workbench.errors import ParamsError, ShapeError
 from workbench.evaluate import BOX_FIT_SPECS, compare_box_fits, format_table
@@ -25,15 +26,6 @@ from workbench.lidar import (
 )
 from workbench.lidar.box_fits import hull_xy, lshape_scores
 from workbench.types import Box3D
-
-
-def rectangle(dx=2.0, dy=1.0, yaw_deg=0.0, center=(0.0, 0.0), z=(0.0, 1.5), n=41):
-    """A dense rectangle of points (edges and interior), rotated by ``yaw_deg`` about its centre."""
-    u, v = np.meshgrid(np.linspace(-dx / 2, dx / 2, n), np.linspace(-dy / 2, dy / 2, n))
-    pts = np.column_stack([u.ravel(), v.ravel(), np.zeros(u.size)]) @ rot_z(np.radians(yaw_deg)).T
-    pts[:, :2] += center
-    pts[:, 2] = np.where(np.arange(len(pts)) % 2 == 0, z[0], z[1])
-    return pts
 
 
 def l_view(dx=2.0, dy=1.0, yaw_deg=0.0, center=(5.0, 2.0), n=60, noise=0.0, seed=0):
