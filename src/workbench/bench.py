@@ -460,24 +460,33 @@ def _kitti_frame(path: Path, work: Path, tools: dict | None, repeat: int, bar: t
     )
     floor_file = work / f"kitti_{name}_floor.pcd"
     write_pcd(floor_file, floor_free, encoding="binary")
-    pcl_ms = pcl_n = None
-    if tools:
-        cmd = [tools["pcl_voxel_grid"], str(floor_file), str(work / f"kitti_{name}_voxel.pcd"),
+
+    def pcl_voxel(src: Path, tag: str) -> tuple:
+        """``pcl_voxel_grid`` on ``src``: (median ms, points), or (None, None) without PCL."""
+        if not tools:
+            return None, None
+        cmd = [tools["pcl_voxel_grid"], str(src), str(work / f"kitti_{name}{tag}_voxel.pcd"),
                "-leaf", f"{leaf},{leaf},{leaf}"]
-        pcl_ms, pcl_n = _pcl_median(cmd, "points", repeat, bar)
+        return _pcl_median(cmd, "points", repeat, bar)
+
+    def pcl_clusters(centres: np.ndarray, tag: str) -> tuple:
+        """``pcl_cluster_extraction`` on ``centres``: (median ms, clusters), or (None, None)."""
+        if not tools:
+            return None, None
+        src = work / f"kitti_{name}{tag}_voxelized.pcd"
+        write_pcd(src, Cloud(centres), encoding="binary")
+        out_dir = work / f"kitti_{name}{tag}_clusters"
+        out_dir.mkdir()
+        cmd = [tools["pcl_cluster_extraction"], str(src), str(out_dir / "c.pcd"),
+               "-tolerance", repr(tol), "-min", str(a), "-max", str(b)]
+        return _pcl_median(cmd, "clusters", repeat, bar)
+
+    pcl_ms, pcl_n = pcl_voxel(floor_file, "")
     stages["voxel"] = _stage(ms, pcl_ms, len(centroids), pcl_n)
     pcl["voxel"] = pcl_ms
 
     ms, clusters = _median_ms(lambda: euclidean_clusters(centroids, tol, a, b), repeat, bar)
-    vox_file = work / f"kitti_{name}_voxelized.pcd"
-    write_pcd(vox_file, Cloud(centroids), encoding="binary")
-    pcl_ms = pcl_n = None
-    if tools:
-        out_dir = work / f"kitti_{name}_clusters"
-        out_dir.mkdir()
-        cmd = [tools["pcl_cluster_extraction"], str(vox_file), str(out_dir / "c.pcd"),
-               "-tolerance", repr(tol), "-min", str(a), "-max", str(b)]
-        pcl_ms, pcl_n = _pcl_median(cmd, "clusters", repeat, bar)
+    pcl_ms, pcl_n = pcl_clusters(centroids, "")
     stages["cluster"] = _stage(ms, pcl_ms, len(clusters), pcl_n)
     pcl["cluster"] = pcl_ms
 
@@ -487,22 +496,10 @@ def _kitti_frame(path: Path, work: Path, tools: dict | None, repeat: int, bar: t
 
     # the whole frame, as on the simulated frames: voxel grid of the raw frame, clusters of it
     ms, (whole, _) = _median_ms(lambda: voxel_grid(pts, leaf, cloud.fields), repeat, bar)
-    pcl_ms = pcl_n = None
-    if tools:
-        cmd = [tools["pcl_voxel_grid"], str(raw), str(work / f"kitti_{name}_frame_voxel.pcd"),
-               "-leaf", f"{leaf},{leaf},{leaf}"]
-        pcl_ms, pcl_n = _pcl_median(cmd, "points", repeat, bar)
+    pcl_ms, pcl_n = pcl_voxel(raw, "_frame")
     stages["voxel_frame"] = _stage(ms, pcl_ms, len(whole), pcl_n)
     ms, whole_clusters = _median_ms(lambda: euclidean_clusters(whole, tol, a, b), repeat, bar)
-    whole_file = work / f"kitti_{name}_frame_voxelized.pcd"
-    write_pcd(whole_file, Cloud(whole), encoding="binary")
-    pcl_ms = pcl_n = None
-    if tools:
-        out_dir = work / f"kitti_{name}_frame_clusters"
-        out_dir.mkdir()
-        cmd = [tools["pcl_cluster_extraction"], str(whole_file), str(out_dir / "c.pcd"),
-               "-tolerance", repr(tol), "-min", str(a), "-max", str(b)]
-        pcl_ms, pcl_n = _pcl_median(cmd, "clusters", repeat, bar)
+    pcl_ms, pcl_n = pcl_clusters(whole, "_frame")
     stages["cluster_frame"] = _stage(ms, pcl_ms, len(whole_clusters), pcl_n)
     k, mul = P["sor_mean_k"], P["sor_std_mul"]
     ms, kept = _median_ms(lambda: statistical_outlier_removal(pts, k, mul), repeat, bar)
