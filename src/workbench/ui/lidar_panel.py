@@ -429,14 +429,7 @@ class LidarTuner:
             f"(BEV IoU ≥ {self.iou_threshold})<br>points: {stages}<br>ms: {ms}<br>"
             f"changed from the file: {html.escape(', '.join(self.changed()) or 'nothing')}"
         )
-        with self.view:
-            self.view.clear_output(wait=True)
-            fig, ax = plt.subplots(figsize=(7, 5))
-            plot_bev(pre_res.cloud.points, clu_res.boxes, gt, ev.pred_status(), ev.gt_status(),
-                     ax=ax, title=f"frame {i}")
-            display(fig)
-            plt.close(fig)
-        self.status.value = f"<small>updated in {1000 * (time.perf_counter() - t0):.0f} ms</small>"
+        self._show_bev(pre_res.cloud.points, clu_res.boxes, gt, ev, f"frame {i}", t0)
 
     def _update_deployed(self) -> None:
         t0 = time.perf_counter()
@@ -481,12 +474,16 @@ class LidarTuner:
             f"points of cloud {last.index}: {stages}<br>clustering ms: {ms}<br>"
             f"changed from the file: {changed}{notes}"
         )
+        self._show_bev(a.cloud.points, a.boxes, gt, ev,
+                       f"aggregate {i} in the {pre.map_frame} frame "
+                       f"(clouds {', '.join(map(str, a.frames))})", t0)
+
+    def _show_bev(self, points, boxes, gt, ev, title: str, t0: float) -> None:
+        """Draw the bird's-eye view of one update and the time it took since ``t0``."""
         with self.view:
             self.view.clear_output(wait=True)
             fig, ax = plt.subplots(figsize=(7, 5))
-            plot_bev(a.cloud.points, a.boxes, gt, ev.pred_status(), ev.gt_status(), ax=ax,
-                     title=f"aggregate {i} in the {pre.map_frame} frame "
-                           f"(clouds {', '.join(map(str, a.frames))})")
+            plot_bev(points, boxes, gt, ev.pred_status(), ev.gt_status(), ax=ax, title=title)
             display(fig)
             plt.close(fig)
         self.status.value = f"<small>updated in {1000 * (time.perf_counter() - t0):.0f} ms</small>"
