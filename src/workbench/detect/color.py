@@ -66,6 +66,7 @@ import numpy as np
 
 from ..errors import ShapeError, WorkbenchError
 from ..io.atomic import atomic_write_text
+from ..io.yamlfile import load_yaml
 from ..types import Detections2D
 
 __all__ = [
@@ -196,22 +197,7 @@ class ColorConfig:
 
 
 def _load_yaml_mapping(path: Path, what: str) -> dict:
-    from ruamel.yaml import YAML
-    from ruamel.yaml.error import YAMLError
-
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ColorConfigError(f"{path}: no such {what} file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ColorConfigError(f"{path}: cannot read: {exc}") from None
-    try:
-        doc = YAML(typ="safe", pure=True).load(text)
-    except YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = f":{mark.line + 1}" if mark is not None else ""
-        raise ColorConfigError(f"{path}{line}: not valid YAML: "
-                               f"{getattr(exc, 'problem', None) or exc}") from None
+    doc = load_yaml(path, what, ColorConfigError)
     if doc is None:
         doc = {}
     if not isinstance(doc, dict):

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from ..io.atomic import atomic_write_text
+from ..io.yamlfile import load_yaml
 from ..types import Box3D, Cloud
 from .chain import TabletopError, TabletopParams, TabletopSegmentation, segment_tabletop
 from .features import extract_features
@@ -230,26 +231,6 @@ class Dropbox:
     position: tuple[float, float, float]
 
 
-def _load_yaml(path: str | os.PathLike, what: str) -> object:
-    from ruamel.yaml import YAML
-    from ruamel.yaml.error import YAMLError
-
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise TabletopError(f"{p}: no such {what} file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise TabletopError(f"{p}: cannot read the {what} file: {exc}") from None
-    try:
-        return YAML(typ="safe", pure=True).load(text)
-    except YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = f":{mark.line + 1}" if mark is not None else ""
-        raise TabletopError(f"{p}{line}: not valid YAML: "
-                            f"{getattr(exc, 'problem', None) or exc}") from None
-
-
 def _entries(doc: object, key: str, path: object, fields: tuple[str, ...]) -> list[dict]:
     if not isinstance(doc, dict) or not isinstance(doc.get(key), list):
         raise TabletopError(f"{path}: expected a mapping with a list {key!r} "
@@ -265,14 +246,14 @@ def _entries(doc: object, key: str, path: object, fields: tuple[str, ...]) -> li
 
 def read_pick_list(path: str | os.PathLike) -> list[PickItem]:
     """Read a seed pick list (``object_list: [{name, group}]``)."""
-    doc = _load_yaml(path, "pick list")
+    doc = load_yaml(path, "pick list", TabletopError)
     return [PickItem(str(e["name"]), str(e["group"]))
             for e in _entries(doc, "object_list", path, ("name", "group"))]
 
 
 def read_dropbox(path: str | os.PathLike) -> list[Dropbox]:
     """Read a seed dropbox file (``dropbox: [{name, group, position: [x, y, z]}]``)."""
-    doc = _load_yaml(path, "dropbox")
+    doc = load_yaml(path, "dropbox", TabletopError)
     out = []
     for i, e in enumerate(_entries(doc, "dropbox", path, ("name", "group", "position"))):
         pos = e["position"]
