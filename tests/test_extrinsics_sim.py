@@ -144,10 +144,43 @@ def test_refine_on_a_recording_brackets_and_flags(rec_refined):
         assert abs(err) <= 0.02 or name in res.poorly_constrained, (name, err)
 
 
-def test_refine_on_a_recording_meets_the_target(rec_refined):
-    T_true, _, res = rec_refined
+#: A targetless calibration drive: the sensor weaves down the room facing the objects (heading
+#: fixed), one frame every 1.2 m; the same as ``workbench sim DIR --lidar hdl64 --camera
+#: plumb_bob --frames 10 --rate 0.5 --path "1,0;3,1.2;5,-1.2;7,1.2;9,-1.2;11,0" --speed 0.6
+#: --heading fixed``.
+DRIVE = "1,0;3,1.2;5,-1.2;7,1.2;9,-1.2;11,0"
+
+
+@pytest.fixture(scope="module")
+def drive(tmp_path_factory) -> Path:
+    from workbench.sim.path import SensorPath, parse_waypoints
+
+    out = tmp_path_factory.mktemp("extr") / "drive"
+    return simulate(out, frames=10, seed=7, lidar="hdl64", camera="plumb_bob", supersample=1,
+                    rate_hz=0.5, progress=False,
+                    path=SensorPath(parse_waypoints(DRIVE), speed=0.6, heading="fixed"))
+
+
+@pytest.fixture(scope="module")
+def drive_refined(drive):
+    rec = Recording.open(drive)
+    cam = read_camera_info(rec.camera_path)
+    T_true = _rec_truth(drive)
+    frames = [(rec.image(ii), rec.cloud(ci)) for ci, ii, _ in rec.pair_frames().pairs]
+    assert len(frames) == 10
+    T0 = _guess(T_true, 0)
+    return T_true, T0, refine_extrinsics(frames, cam, T0, seed=0, **RENDERED)
+
+
+def test_refine_on_a_calibration_drive_meets_the_target(drive_refined):
+    # ten frames from places 1.2 m apart: from 2 degrees and 5 cm off back within 0.3 degrees
+    # and 2 cm, every axis constrained, the real error within 3 sigma
+    T_true, T0, res = drive_refined
     rot, trans, _ = transform_error(res.T_cam_lidar, T_true)
+    assert transform_error(T0, T_true)[:2] == pytest.approx((2.0, 0.05))
     assert rot < 0.3 and trans < 0.02, (rot, trans)
+    assert res.details["held_axes"] == []
+    _bracketed(res, T_true)
 
 
 def test_cli_refine_on_the_recording_folder(recording, capsys):

@@ -60,7 +60,17 @@ KITTI's own ``Tr_velo_to_cam``; see the report of issue 5):
   degrees (max 0.25, 8/8 within 0.3), translation median 2.8 cm (0.6-4.8; 4/8 within 2 cm,
   the others hold the camera-y axis at the guess and say so, one has its z axis 2.3 cm off
   without a flag); real error within 3 sigma in 6/8. With the default options: rotation median
-  0.87 degrees, translation 5.0 cm (the grey image hardly shows the crate tops).
+  0.87 degrees, translation 5.0 cm (the grey image hardly shows the crate tops). Three frames
+  from one place show the same edges three times, and the tops and bottoms of the crates,
+  which fix the height, are as coarse as the scan-line spacing.
+- generated calibration drives, the way a targetless calibration is recorded: the sensor
+  weaves down the room facing the objects (``workbench sim --path
+  "1,0;3,1.2;5,-1.2;7,1.2;9,-1.2;11,0" --speed 0.6 --heading fixed --rate 0.5 --frames 10``,
+  one frame every 1.2 m), scene seeds 7, 1, 2, 5 x 4 guesses, the rendered-scene options:
+  rotation median 0.07 degrees (max 0.20), translation median 0.5 cm (max 3.8), 15/16 within
+  0.3 degrees and 2 cm; the one miss (3.5 cm along the camera's z) names that axis poorly
+  constrained; real error within 3 sigma in 16/16. (A drive that turns to face bare walls
+  loses those frames: 12/15 within.)
 
 Scan lines: a ``ring`` field when the cloud has one; else, for a cloud in scan order (KITTI's
 velodyne files), a new line starts where the azimuth wraps; else rings are the clusters of the
