@@ -115,15 +115,20 @@ def _guess(T_true: np.ndarray, seed: int) -> np.ndarray:
                                            t / np.linalg.norm(t) * 0.05])
 
 
-@pytest.fixture(scope="module")
-def rec_refined(recording):
-    rec = Recording.open(recording)
+def _refined(rec_dir: Path, n_frames: int):
+    """The truth, guess 0 and the refine (rendered-scene options) on a recording's pairs."""
+    rec = Recording.open(rec_dir)
     cam = read_camera_info(rec.camera_path)
-    T_true = _rec_truth(recording)
+    T_true = _rec_truth(rec_dir)
     frames = [(rec.image(ii), rec.cloud(ci)) for ci, ii, _ in rec.pair_frames().pairs]
-    assert len(frames) == 3
+    assert len(frames) == n_frames
     T0 = _guess(T_true, 0)
     return T_true, T0, refine_extrinsics(frames, cam, T0, seed=0, **RENDERED)
+
+
+@pytest.fixture(scope="module")
+def rec_refined(recording):
+    return _refined(recording, 3)
 
 
 #: The refine's options for a rendered room: its crates and walls differ in colour more than
@@ -163,13 +168,7 @@ def drive(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def drive_refined(drive):
-    rec = Recording.open(drive)
-    cam = read_camera_info(rec.camera_path)
-    T_true = _rec_truth(drive)
-    frames = [(rec.image(ii), rec.cloud(ci)) for ci, ii, _ in rec.pair_frames().pairs]
-    assert len(frames) == 10
-    T0 = _guess(T_true, 0)
-    return T_true, T0, refine_extrinsics(frames, cam, T0, seed=0, **RENDERED)
+    return _refined(drive, 10)
 
 
 def test_refine_on_a_calibration_drive_meets_the_target(drive_refined):
