@@ -25,7 +25,7 @@ from workbench.io.poses import read_poses
 from workbench.io.recording import Recording
 from workbench.sim import Scene, SceneObject, simulate
 from workbench.sim.path import SensorPath, check_path_clear, parse_waypoints, room_map
-from workbench.sim.scene import Room
+from workbench.sim.scene import Room, SceneConfig, make_scene
 
 RATE = 10.0
 FRAMES = 8
@@ -296,6 +296,53 @@ def test_path_into_a_crate_is_refused(tmp_path):
     assert not (tmp_path / "x").exists()
 
 
+DRIVE = "1,0;3,1.2;5,-1.2;7,1.2;9,-1.2;11,0"  # the weave of a calibration drive
+
+
+def _gap_to_crates(scene: Scene, path: SensorPath) -> float:
+    """Smallest distance (m) from the path (sampled every 1 cm) to a static crate's footprint,
+    by OpenCV's signed distance to the footprint polygon (its four turned corners)."""
+    wps = np.array(path.waypoints)
+    pts = np.concatenate([np.linspace(a, b, int(np.hypot(*(b - a)) / 0.01) + 2)
+                          for a, b in zip(wps[:-1], wps[1:], strict=True)])
+    gaps = []
+    for o in scene.objects:
+        if o.moving:
+            continue
+        c, s = math.cos(o.yaw), math.sin(o.yaw)
+        dx, dy = o.size[0] / 2, o.size[1] / 2
+        corners = np.array([[dx, dy], [-dx, dy], [-dx, -dy], [dx, -dy]]) @ np.array(
+            [[c, -s], [s, c]]).T + o.waypoints[0]
+        poly = corners.astype(np.float32).reshape(-1, 1, 2)
+        gaps += [-cv2.pointPolygonTest(poly, (float(x), float(y)), True) for x, y in pts]
+    return float(min(gaps))
+
+
+def test_crates_make_way_for_the_path(tmp_path):
+    """A seed whose crates stand on the path is placed again with the crates clear of it; a
+    seed whose scene the path already passes is written exactly as before."""
+    path = SensorPath(parse_waypoints(DRIVE), speed=0.6, heading="fixed")
+    blocked = clear = None
+    for seed in range(12):
+        gap = _gap_to_crates(make_scene(seed, SceneConfig(mount=path.mount(0.0))), path)
+        if gap < 0.3 and blocked is None:
+            blocked = seed
+        if gap > 0.3 and clear is None:
+            clear = seed
+    assert blocked is not None and clear is not None
+    for seed in (blocked, clear):
+        out = simulate(tmp_path / str(seed), frames=1, seed=seed, path=path, progress=False)
+        written = Scene.from_dict(Recording.open(out).scene())
+        assert _gap_to_crates(written, path) >= 0.3 - 1e-6
+        if seed == clear:
+            assert written == make_scene(seed, SceneConfig(mount=path.mount(0.0)))
+    # a path the walls refuse is still refused, naming the wall
+    with pytest.raises(WorkbenchError, match="inside the room"):
+        simulate(tmp_path / "wall", frames=1, seed=blocked, progress=False,
+                 path=SensorPath(((1.0, 0.0), (30.0, 0.0))))
+    assert not (tmp_path / "wall").exists()
+
+
 def test_cli_sim_path(tmp_path, capsys):
     out = tmp_path / "cli"
     assert main(["sim", "--frames", "3", "--path", "forward", "--speed", "1.0",
@@ -307,7 +354,7 @@ def test_cli_sim_path(tmp_path, capsys):
     assert rec.meta["map"]["furniture"] is False
     for argv, match in ((["--path", "1,0;q"], "waypoint 2"), (["--speed", "2"], "--speed needs"),
                         (["--path", "forward", "--road"], "cannot be combined"),
-                        (["--path", "0.5,0;20,0"], "crate|inside the room")):
+                        (["--path", "0.5,0;40,0"], "inside the room")):
         assert main(["sim", "--frames", "1", "--quiet", "--out", str(tmp_path / "bad"),
                      *argv]) == 2
         err = capsys.readouterr().err.strip().splitlines()

@@ -72,7 +72,7 @@ def register(subparsers) -> None:
         help="drive the sensor along room-frame waypoints (metres; 'forward': 2 m ahead from "
              "the default mount, (0.5,0;2.5,0)); writes the true poses to poses.csv and the "
              "room's nav2 map to map/map.yaml + map.pgm; objects are placed in view of the "
-             "first waypoint",
+             "first waypoint, the crates clear of the path",
     )
     p.add_argument("--speed", type=float, default=0.5,
                    help="with --path: metres per second along the path (default 0.5)")

@@ -58,6 +58,7 @@ it (the scene is scanned from the same mount).
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -67,7 +68,7 @@ from ..camera.models import CameraModel
 from ..errors import WorkbenchError
 from ..geometry import check_transform
 from ..io.recording import RecordingWriter, image_name
-from .path import SensorPath
+from .path import SensorPath, check_path_clear
 from .scene import CLASSES, Scene, SceneConfig, make_scene
 from .sensors import get_lidar, scan_with_labels
 
@@ -160,8 +161,10 @@ def simulate(
     path : SensorPath, optional
         Drive the sensor along this path (module docstring): frame ``k`` is scanned from
         ``path.mount(k / rate_hz)``. Without ``scene``, the objects are placed in view of
-        the path's start pose (``config.mount`` is replaced by it). The path must keep
-        0.3 m from the walls and the crates. Writes ``poses.csv`` and ``map/``.
+        the path's start pose (``config.mount`` is replaced by it); when a crate of the
+        seed's scene stands on the path, the objects are placed again with the crates
+        keeping clear of it (``SceneConfig.keep_clear``). The path must keep 0.3 m from the
+        walls, and from the crates of a given ``scene``. Writes ``poses.csv`` and ``map/``.
     map_resolution : float
         With ``path``: metres per cell of the written map.
     map_furniture : bool
@@ -199,16 +202,22 @@ def simulate(
     if scene is not None:
         scn = scene
     elif path is not None:
-        from dataclasses import replace
-
-        scn = make_scene(seed, replace(config or SceneConfig(), mount=path.mount(0.0)))
+        cfg = replace(config or SceneConfig(), mount=path.mount(0.0))
+        scn = make_scene(seed, cfg)
+        if cfg.keep_clear is None:
+            try:
+                check_path_clear(path, scn)
+            except WorkbenchError as blocked:
+                # a crate of this seed's scene stands on the path: place the objects again,
+                # the crates keeping clear of it (a scene the path already passes is kept, so
+                # a recording made before this existed is made again the same)
+                try:
+                    scn = make_scene(seed, replace(cfg, keep_clear=path.waypoints))
+                except WorkbenchError:
+                    raise blocked from None
     else:
         scn = make_scene(seed, config)
     if path is not None:
-        from dataclasses import replace
-
-        from .path import check_path_clear
-
         check_path_clear(path, scn)
         scn = replace(scn, mount=path.mount(0.0))
     mount = scn.mount
@@ -298,8 +307,6 @@ class _Moving:
         self.poses: list[np.ndarray] = []
 
     def at(self, t: float) -> Scene:
-        from dataclasses import replace
-
         if self.path is None:
             return self.scene
         return replace(self.scene, mount=self.path.mount(t))

@@ -33,7 +33,7 @@ import numpy as np
 from ..errors import WorkbenchError
 from ..io.maps import OccupancyMap
 from ..types import Box3D
-from .scene import Mount, Scene
+from .scene import Mount, Scene, footprint_gap, polyline_samples
 
 __all__ = ["HEADINGS", "SensorPath", "parse_waypoints", "room_map", "check_path_clear"]
 
@@ -173,9 +173,7 @@ def check_path_clear(path: SensorPath, scene: Scene, clearance: float = 0.3,
     inside the walls and ``clearance`` away from every static object's footprint.
     Walking people are not checked (they may pass the sensor).
     """
-    n = max(int(math.ceil(path.length / step)), 1) + 1
-    s = np.linspace(0.0, path.length, n)
-    pts = np.array([path.mount(v / path.speed).xyz[:2] for v in s])
+    pts = polyline_samples(path.waypoints, step)
     inside = scene.room.contains_xy(pts, clearance)
     if not inside.all():
         p = pts[int(np.flatnonzero(~inside)[0])]
@@ -186,10 +184,7 @@ def check_path_clear(path: SensorPath, scene: Scene, clearance: float = 0.3,
         raise WorkbenchError(f"path: z {path.z} m must be between the floor and the walls' "
                              f"height {scene.room.wall_height} m")
     for b in _static_boxes(scene):
-        c, s_ = math.cos(b.yaw), math.sin(b.yaw)
-        d = pts - b.center[:2]
-        local = np.abs(np.c_[c * d[:, 0] + s_ * d[:, 1], -s_ * d[:, 0] + c * d[:, 1]])
-        gap = np.hypot(*np.maximum(local - b.size[:2] / 2, 0.0).T)
+        gap = footprint_gap(pts, b.center, b.size[:2], b.yaw)
         if (gap < clearance).any():
             p = pts[int(np.argmin(gap))]
             raise WorkbenchError(

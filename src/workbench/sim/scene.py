@@ -589,6 +589,10 @@ class SceneConfig:
     road : workbench.sim.lanes.Road or None
         Lane markings on the floor; objects keep ``clearance`` from the paint's corridor
         (None: a plain floor, and the placement draws exactly as without this field).
+    keep_clear : tuple of (x, y), optional
+        A room-frame polyline (the waypoints of a sensor path) that the crates keep
+        ``clearance`` from, so that a sensor can drive along it; people may cross it (None:
+        the placement draws exactly as without this field).
     """
 
     room: Room = field(default_factory=Room)
@@ -607,6 +611,7 @@ class SceneConfig:
     max_distance: float = 18.0
     clearance: float = 0.3
     road: Road | None = None
+    keep_clear: tuple[tuple[float, float], ...] | None = None
 
 
 def make_scene(seed: int, config: SceneConfig | None = None) -> Scene:
@@ -672,6 +677,7 @@ def _place_all(rng: np.random.Generator, cfg: SceneConfig) -> list[SceneObject] 
     sightlines: list[np.ndarray] = []  # crate centres
     box_areas: list[np.ndarray] = []  # crate AABBs
     T_lidar_room = cfg.mount.T_lidar_room
+    lane = None if cfg.keep_clear is None else polyline_samples(cfg.keep_clear)
 
     def free(aabb: np.ndarray, is_box: bool) -> bool:
         c = cfg.clearance
@@ -698,13 +704,22 @@ def _place_all(rng: np.random.Generator, cfg: SceneConfig) -> list[SceneObject] 
             return None
         objects.append(obj)
     for _ in range(cfg.n_boxes):
-        obj = _place_box(rng, cfg, len(objects), free, reserved)
+        obj = _place_box(rng, cfg, len(objects), free, reserved, lane)
         if obj is None:
             return None
         objects.append(obj)
         sightlines.append(np.array(obj.waypoints[0]))
         box_areas.append(reserved[-1])
     return objects
+
+
+def polyline_samples(waypoints, step: float = 0.05) -> np.ndarray:
+    """``(n, 2)`` points along the polyline ``waypoints``, evenly spaced at most ``step`` apart
+    (both ends included)."""
+    wps = np.asarray(waypoints, dtype=np.float64).reshape(-1, 2)
+    cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(wps, axis=0).T))])
+    s = np.linspace(0.0, cum[-1], max(int(np.ceil(cum[-1] / step)), 1) + 1)
+    return np.c_[np.interp(s, cum, wps[:, 0]), np.interp(s, cum, wps[:, 1])]
 
 
 def _aabb_visible(aabb: np.ndarray, cfg: SceneConfig, T_lidar_room: np.ndarray) -> bool:
@@ -788,7 +803,8 @@ def _place_person(rng, cfg: SceneConfig, track_id: int, free, reserved) -> Scene
     return None
 
 
-def _place_box(rng, cfg: SceneConfig, track_id: int, free, reserved) -> SceneObject | None:
+def _place_box(rng, cfg: SceneConfig, track_id: int, free, reserved,
+               lane: np.ndarray | None = None) -> SceneObject | None:
     size = tuple(float(v) for v in rng.uniform(*cfg.box_size, size=3))
     refl = float(rng.uniform(0.3, 0.85))
     for _ in range(_MAX_TRIES):
@@ -796,7 +812,8 @@ def _place_box(rng, cfg: SceneConfig, track_id: int, free, reserved) -> SceneObj
         yaw = float(rng.uniform(-np.pi / 2, np.pi / 2))
         foot = _box_footprint(c, size[:2], yaw)
         aabb = np.r_[foot.min(axis=0), foot.max(axis=0)]
-        if not free(aabb, True):
+        if not free(aabb, True) or (
+                lane is not None and footprint_gap(lane, c, size[:2], yaw).min() < cfg.clearance):
             continue
         reserved.append(aabb)
         return SceneObject(
@@ -809,6 +826,15 @@ def _place_box(rng, cfg: SceneConfig, track_id: int, free, reserved) -> SceneObj
             yaw=yaw,
         )
     return None
+
+
+def footprint_gap(points: np.ndarray, centre, size_xy, yaw: float) -> np.ndarray:
+    """Distance (m) from each ``(n, 2)`` point to a crate's footprint (0 inside it): the
+    rectangle ``size_xy`` centred at ``centre`` and turned by ``yaw``."""
+    c, s_ = np.cos(yaw), np.sin(yaw)
+    d = np.asarray(points, dtype=np.float64) - np.asarray(centre, dtype=np.float64)[:2]
+    local = np.abs(np.c_[c * d[:, 0] + s_ * d[:, 1], -s_ * d[:, 0] + c * d[:, 1]])
+    return np.hypot(*np.maximum(local - np.asarray(size_xy, dtype=np.float64) / 2, 0.0).T)
 
 
 def _box_footprint(c: np.ndarray, size_xy, yaw: float) -> np.ndarray:
