@@ -6,8 +6,10 @@ rendered board and ray-cast LiDAR scans), so the truth is independent of the cod
 
 from __future__ import annotations
 
+import matplotlib.pyplot as plt
 import numpy as np
 import pytest
+from matplotlib.colors import to_hex
 
 from workbench.camera import Board, CameraModel
 from workbench.camera.extrinsics import (
@@ -20,6 +22,7 @@ from workbench.camera.extrinsics_refine import lidar_edge_points, refine_extrins
 from workbench.camera.extrinsics_target import calibrate_extrinsics_target
 from workbench.geometry import invert_transform, make_transform, rpy_to_matrix
 from workbench.types import Cloud
+from workbench.viz import plot_refine_frames
 
 #: optical <- ROS body: (X, Y, Z) = (-y, -z, x)
 R_OPT_BODY = np.array([[0.0, -1, 0], [0, 0, -1], [1, 0, 0]])
@@ -342,6 +345,33 @@ def test_refine_flags_an_axis_the_scene_does_not_constrain(refine_frames):
     assert "trans_y" in res.poorly_constrained
     assert res.sigma_trans_m[1] > 0.03
     _bracketed(res, _truth())
+
+
+def test_refine_names_a_frame_that_faces_no_structure(refine_frames):
+    # a fourth frame of a plain wall over a plain floor: no depth or intensity steps in view
+    cam, frames = refine_frames
+    el = np.radians(np.linspace(-16, 10, 32))
+    E, A = np.meshgrid(el, np.radians(np.arange(-60, 60, 0.2)), indexing="ij")
+    d = np.column_stack([(np.cos(E) * np.cos(A)).ravel(), (np.cos(E) * np.sin(A)).ravel(),
+                         np.sin(E).ravel()])
+    r, _ = _cast(d, [])
+    ok = np.isfinite(r) & (r < 30)
+    bare = Cloud(d[ok] * r[ok, None], fields={
+        "intensity": np.full(int(ok.sum()), 0.5),
+        "ring": np.repeat(np.arange(32), E.shape[1]).astype(np.float32)[ok]})
+    image = np.full_like(frames[0][0], 120)
+    res = refine_extrinsics([*frames, (image, bare)], cam, _guess(1), seed=1, n_bootstrap=3,
+                            n_restarts=2)
+    assert res.details["weak_frames"] == ["3"]
+    counts = {k: v["edge_points"] for k, v in res.details["per_frame"].items()}
+    assert counts["3"] < 20 and min(counts["0"], counts["1"], counts["2"]) > 200, counts
+    assert "few edges in view (point the sensor at structure): 3" in res.summary()
+    bars = plot_refine_frames(res).patches
+    assert [b.get_height() for b in bars] == [counts[k] for k in "0123"]
+    assert [to_hex(b.get_facecolor()) for b in bars][2:] == ["#1f77b4", "#d62728"]
+    plt.close("all")
+    rot, trans, _ = transform_error(res.T_cam_lidar, _truth())
+    assert rot < 0.3 and trans < 0.02, (rot, trans)
 
 
 def test_refine_errors(refine_frames):

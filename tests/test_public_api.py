@@ -108,7 +108,7 @@ PUBLIC = {
     "workbench.viz": ["plot_bev", "plot_stages", "plot_sweep", "plot_corners", "plot_view_errors",
                       "plot_coverage", "plot_distortion", "plot_undistortion",
                       "plot_reprojection_residuals", "plot_overlay", "plot_overlay_pair",
-                      "depth_overlay_image", "project_lidar", "draw_detections", "draw_mask",
+                      "plot_refine_frames", "depth_overlay_image", "project_lidar", "draw_detections", "draw_mask",
                       "plot_detections", "plot_class_counts", "plot_pr_curve", "plot_fusion",
                       "plot_labelled_bev", "plot_tresh_curve", "plot_extrinsic_error",
                       "plot_tracks_bev", "plot_tracks_image", "plot_sweep_heatmap"],

@@ -136,6 +136,8 @@ class ExtrinsicsResult:
             "sigma_trans_m": self.sigma_trans_m.tolist(),
             "frames": list(self.frames),
             "poorly_constrained": self.poorly_constrained,
+            **{k: self.details[k] for k in ("held_axes", "per_frame", "weak_frames")
+               if k in self.details},
         }
 
     def summary(self) -> str:
@@ -148,6 +150,16 @@ class ExtrinsicsResult:
                  f"sigma translation (cm, camera x y z): {st}"]
         if self.poorly_constrained:
             lines.append("poorly constrained: " + ", ".join(self.poorly_constrained))
+        if self.details.get("held_axes"):
+            lines.append("held at the guess (the data say less than the guess): "
+                         + ", ".join(self.details["held_axes"]))
+        per_frame = self.details.get("per_frame")
+        if per_frame:
+            lines.append("edge points in view per frame: " + ", ".join(
+                f"{k}: {v['edge_points']}" for k, v in per_frame.items()))
+        if self.details.get("weak_frames"):
+            lines.append("few edges in view (point the sensor at structure): "
+                         + ", ".join(self.details["weak_frames"]))
         return "\n".join(lines)
 
 

@@ -613,6 +613,32 @@ def _solve(prob: _Problem, x0: np.ndarray, caps: Sequence[float], weights=None,
     return x, float(np.mean(r ** 2))
 
 
+#: A frame is weak when fewer of its LiDAR edge points land in its image than this fraction
+#: of the median frame's, or fewer than :data:`WEAK_FRAME_MIN_POINTS`.
+WEAK_FRAME_FRACTION = 0.25
+WEAK_FRAME_MIN_POINTS = 100
+
+
+def _frame_report(camera, T, edges, fields, group_frame, names, cap):
+    """Per frame at the solution: edge points in the image and their median capped distance
+    (px) to an image edge; and the names of the weak frames (few edges in view: a frame facing
+    a bare wall or the sky adds little but its noise)."""
+    prob = _Problem(camera, T, edges, fields, margin=2.0)
+    prob.select_inside(np.zeros(6))
+    dist = [np.minimum(_sample(f, uv), cap) for f, uv in zip(fields, prob.project(np.zeros(6)),
+                                                           strict=True)]
+    gf = np.asarray(group_frame, dtype=np.int64)
+    per_frame = {}
+    for fi, name in enumerate(names):
+        d = np.concatenate([dist[g] for g in np.flatnonzero(gf == fi)] or [np.zeros(0)])
+        per_frame[name] = {"edge_points": int(len(d)),
+                           "median_px": float(np.median(d)) if len(d) else None}
+    counts = np.array([v["edge_points"] for v in per_frame.values()], dtype=np.float64)
+    floor = max(WEAK_FRAME_FRACTION * float(np.median(counts)), WEAK_FRAME_MIN_POINTS)
+    weak = [n for n, c in zip(per_frame, counts, strict=True) if c < floor]
+    return per_frame, weak
+
+
 def _second_moment(samples: list) -> np.ndarray:
     """``mean(x x^T)`` of perturbations about the solution (a spread that includes the offset
     of the samples' mean from the solution)."""
@@ -688,7 +714,11 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
         ``details``: ``ms_per_frame`` (wall time of the solve per frame, uncertainty
         excluded), ``ms_edges_per_frame`` (of that, the edge extraction: Canny, distance field,
         LiDAR discontinuities), ``ms_uncertainty``, the covariance parts
-        ``cov_bootstrap``, ``cov_jackknife``, ``cov_restarts``, and point counts.
+        ``cov_bootstrap``, ``cov_jackknife``, ``cov_restarts``, point counts, ``held_axes``
+        (translation axes kept at the guess), ``per_frame`` (``{name: {"edge_points",
+        "median_px"}}`` at the solution) and ``weak_frames`` (frames with few edge points in
+        view, :data:`WEAK_FRAME_FRACTION` of the median frame's or fewer than
+        :data:`WEAK_FRAME_MIN_POINTS`: record where the sensor sees structure).
 
     Raises
     ------
@@ -862,6 +892,7 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
     t_unc = time.perf_counter() - t_unc - t_again
     start_cost = float(np.mean(_Problem(camera, T0, edges, fields, 2.0).residuals(
         np.zeros(6), caps[-1], prior=False) ** 2))
+    per_frame, weak = _frame_report(camera, T, edges, fields, group_frame, names, caps[-1])
     return ExtrinsicsResult(
         T_cam_lidar=T, residual=float(np.sqrt(np.mean(r_final ** 2))), residual_unit="px",
         covariance=cov, frames=names, method="refine", poor_rot_deg=poor_rot_deg,
@@ -872,4 +903,5 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
                  "n_edge_points": n_depth + n_int, "n_depth_edges": n_depth,
                  "n_intensity_edges": n_int, "n_used": int(len(r_final)),
                  **parts, "held_axes": [a for a, h in zip(AXES, held, strict=True) if h],
+                 "per_frame": per_frame, "weak_frames": weak,
                  "start_cost": start_cost, "final_cost": float(np.mean(r_final ** 2))})

@@ -16,7 +16,7 @@ import numpy as np
 from matplotlib.axes import Axes
 
 from ..camera.models import CameraModel
-from ..errors import ShapeError
+from ..errors import ShapeError, WorkbenchError
 
 __all__ = [
     "COVERAGE_RANGES",
@@ -27,6 +27,7 @@ __all__ = [
     "plot_distortion",
     "plot_overlay",
     "plot_overlay_pair",
+    "plot_refine_frames",
     "plot_reprojection_residuals",
     "plot_undistortion",
     "plot_view_errors",
@@ -341,3 +342,36 @@ def plot_overlay_pair(image: np.ndarray, camera: CameraModel, points: np.ndarray
             ax.set_ylim(v1, v0)
     fig.tight_layout()
     return fig
+
+
+def plot_refine_frames(result, *, ax: Axes | None = None) -> Axes:
+    """What each frame gave a targetless refine: its LiDAR edge points in view at the solution
+    (bars; the weak frames, that face little structure, in red) and their median distance to
+    an image edge (dots, right axis).
+
+    Parameters
+    ----------
+    result : ExtrinsicsResult
+        A refine's result (``details["per_frame"]`` and ``details["weak_frames"]``).
+    """
+    per_frame = result.details.get("per_frame")
+    if not per_frame:
+        raise WorkbenchError("plot_refine_frames: the result has no per-frame figures "
+                         f"(method {result.method!r}; only a refine has them)")
+    ax = _ax(ax, (7, 3))
+    names = list(per_frame)
+    weak = set(result.details.get("weak_frames", ()))
+    x = np.arange(len(names))
+    ax.bar(x, [per_frame[n]["edge_points"] for n in names],
+           color=["#d62728" if n in weak else "#1f77b4" for n in names])
+    ax.set_xticks(x)
+    ax.set_xticklabels(names, rotation=60 if len(names) > 8 else 0, fontsize=7)
+    ax.set_ylabel("edge points in view")
+    ax.set_title("per frame (red: few edges in view)" if weak else "per frame", fontsize=10)
+    med = np.array([np.nan if per_frame[n]["median_px"] is None else per_frame[n]["median_px"]
+                    for n in names], dtype=float)
+    ax2 = ax.twinx()
+    ax2.plot(x, med, "o", color="black", markersize=4)
+    ax2.set_ylabel("median edge distance (px)")
+    ax2.set_ylim(0, max(float(np.nanmax(med)) * 1.3 if np.isfinite(med).any() else 1.0, 0.5))
+    return ax
