@@ -18,7 +18,7 @@ from workbench.camera.extrinsics import (
     perturb_transform,
     transform_error,
 )
-from workbench.camera.extrinsics_refine import lidar_edge_points, refine_extrinsics
+from workbench.camera.extrinsics_refine import lidar_edge_points, nid, refine_extrinsics
 from workbench.camera.extrinsics_target import calibrate_extrinsics_target
 from workbench.geometry import invert_transform, make_transform, rpy_to_matrix
 from workbench.types import Cloud
@@ -382,3 +382,25 @@ def test_refine_errors(refine_frames):
         refine_extrinsics([(frames[0][0], away)], cam, _truth())
     with pytest.raises(ExtrinsicsError, match="need at least 2 frames, got 1"):
         refine_extrinsics(frames[:1], cam, _truth(), min_frames=2)
+    bare = [(img, Cloud(c.points)) for img, c in frames]  # no intensity field
+    with pytest.raises(ExtrinsicsError, match="frame 0: the reflectance term .* 'intensity'"):
+        refine_extrinsics(bare, cam, _truth(), nid_weight=10.0)
+    with pytest.raises(ExtrinsicsError, match="nid_weight must be >= 0"):
+        refine_extrinsics(frames, cam, _truth(), nid_weight=-1.0)
+
+
+def test_nid_against_sklearn_mutual_information():
+    # values at the bin centres fall in one bin each, so the soft histogram is the plain one:
+    # NID = 1 - I(A; B) / H(A, B), I from scikit-learn's contingency-table mutual information
+    from scipy.stats import entropy
+    from sklearn.metrics import mutual_info_score
+
+    rng = np.random.default_rng(3)
+    a = rng.integers(0, 16, 4000)
+    b = np.where(rng.random(4000) < 0.6, a, rng.integers(0, 16, 4000))  # 60 % shared
+    joint = np.histogram2d(a, b, bins=16, range=[[-0.5, 15.5]] * 2)[0]
+    expected = 1 - mutual_info_score(a, b) / entropy(joint.ravel())
+    assert nid(a / 15, b / 15, bins=16) == pytest.approx(expected, abs=1e-9)
+    # a monotone relabelling keeps the information; independent samples share almost none
+    assert nid(a / 15, 1 - a / 15) == pytest.approx(0.0, abs=1e-12)
+    assert nid(a / 15, rng.integers(0, 16, 4000) / 15) > 0.95

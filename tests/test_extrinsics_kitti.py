@@ -26,9 +26,9 @@ def kitti_frames(shared_file):
     return root, _CACHE["frames"]
 
 
-def _refined(frames, seed: int):
+def _refined(frames, seed: int, **kwargs):
     """Refine from a seeded guess 1-2 degrees and 3-5 cm off KITTI's own Tr_velo_to_cam."""
-    key = ("refined", seed)
+    key = ("refined", seed, tuple(sorted(kwargs.items())))
     if key not in _CACHE:
         T_true = frames[0].T_cam_lidar
         rng = np.random.default_rng(seed)
@@ -38,13 +38,27 @@ def _refined(frames, seed: int):
                    t / np.linalg.norm(t) * rng.uniform(0.03, 0.05)]
         T0 = perturb_transform(T_true, x0)
         res = refine_extrinsics([(f.image, f.cloud) for f in frames], frames[0].camera, T0,
-                                seed=seed)
+                                seed=seed, **kwargs)
         _CACHE[key] = (T0, res)
     return _CACHE[key]
 
 
+@pytest.mark.parametrize("seed", [100, 103])
+def test_kitti_refine_with_reflectance_meets_the_target(kitti_frames, seed):
+    # edges and the NID of LiDAR intensity against image grey: within 0.5 deg and 3 cm of
+    # KITTI's own calibration, the real error within 3 sigma on every axis
+    _, frames = kitti_frames
+    T_true = frames[0].T_cam_lidar
+    T0, res = _refined(frames, seed, nid_weight=10.0)
+    rot, trans, x = transform_error(res.T_cam_lidar, T_true)
+    assert rot < 0.5 and trans < 0.03, (rot, trans, x)
+    sig = np.concatenate([np.radians(res.sigma_rot_deg), res.sigma_trans_m])
+    assert np.all(np.abs(x) <= 3 * sig), (x, sig)
+    assert res.details["held_axes"] == []
+
+
 @pytest.mark.parametrize("seed", [100, 101])
-def test_kitti_refine(kitti_frames, seed):
+def test_kitti_refine_edges_only(kitti_frames, seed):
     _, frames = kitti_frames
     T_true = frames[0].T_cam_lidar
     T0, res = _refined(frames, seed)

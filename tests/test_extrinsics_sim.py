@@ -251,7 +251,8 @@ def test_textured_lidar_intensity_on_a_board_is_its_black_and_white():
     assert black.mean() > 0.25 and white.mean() > 0.25 and (black | white).mean() > 0.9
 
 
-@pytest.mark.parametrize("flag, value", [("--across-weight", "-1"), ("--intensity-factor", "0")])
+@pytest.mark.parametrize("flag, value", [("--across-weight", "-1"), ("--intensity-factor", "0"),
+                                         ("--nid-weight", "-1")])
 def test_cli_refine_rejects_bad_edge_options(recording, capsys, flag, value):
     T0 = _guess(_rec_truth(recording), 1)
     init = " ".join(f"{v:.12g}" for v in T0[:3].ravel())

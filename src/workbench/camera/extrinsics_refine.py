@@ -9,6 +9,7 @@ direct_visual_lidar_calibration do:
 
     \\hat T = \\arg\\min_T \\sum_f \\sum_{g} w_g \\sum_{p \\in E_{f,g}}
     \\min\\big(D_{f,g}(\\pi(T p)),\\, c\\big)^2
+    \\; + \\; \\lambda N c^2 \\frac{1}{F} \\sum_f \\mathrm{NID}_f(T)
     \\; + \\; N \\frac{|\\delta t|^2}{\\sigma_t^2}
 
 LiDAR side (:func:`lidar_edge_points`), along each scan line: a depth edge is a clean range
@@ -23,6 +24,17 @@ Image side (:func:`image_edge_distance`): Canny on the grey image, fragments sho
 gradient peak), so that no half-pixel offset of Canny's pixel grid biases the solution.
 Orientation-aware matching: the edges found along scan lines are matched to image edges a
 row crosses (``|g_x| >= 0.3 |g_y|``), those between lines to edges a column crosses.
+
+Reflectance (optional, ``nid_weight`` = :math:`\\lambda`, 0 by default), as
+direct_visual_lidar_calibration aligns a LiDAR with a camera: the normalised information
+distance :func:`nid` between the intensities of up to 20000 LiDAR points in view (ranks, so
+any unit) and the image grey where they project, blurred by ``c / 4`` px (4, 2, 1), from a
+soft-binned 16 x 16 joint histogram, per frame. Edges fix the rotation and leave the
+translation along a flat valley (on KITTI a 9 cm shift sideways trades for a 0.3 degree yaw,
+most edges being about 18 m away); the reflectance of every point in view, near ones
+included, closes it, and the reflectance alone lets the rotation drift (0.7 degrees from the
+truth). With it the solves are Nelder-Mead on the same sum (NID is far from a zero-residual
+problem), and by default no axis is held.
 
 Solve: ``c`` the cap of the level (20, 8, 4 px, coarse to fine); a 5x5x5 grid over the
 rotation (+-2 degrees) picks 3 starts of ``scipy.optimize.least_squares``; a weak Gaussian
@@ -52,7 +64,10 @@ KITTI's own ``Tr_velo_to_cam``; see the report of issue 5):
   the truth the free solve runs 10-30 cm off; one highway frame with a scan that is not
   motion-compensated, and distant edges that trade a translation for a rotation): it is held at
   the guess and flagged (error median 4.2 cm, 1/10 within 3 cm); real error within 3 sigma in
-  10/10.
+  10/10. With the reflectance term (``nid_weight=10``): rotation median 0.15 degrees (max
+  0.18), translation median 1.4 cm (max 2.4), 10/10 within 0.5 degrees and 3 cm, real error
+  within 3 sigma in 10/10, camera x named poorly constrained in all (its sigma 5-9 cm, from
+  the restarts); about 20 s per frame for the solve (0.6 s with edges only).
 - generated room recordings (``workbench sim --camera``, HDL-64, 3 frames of one room; scene
   seeds 7, 1, 2, 3 x 2 guesses) with the options for a rendered scene (``colour=True``: its
   crates and walls differ in colour, hardly in grey; ``across_weight=1``: the crate tops fix
@@ -84,7 +99,8 @@ from collections.abc import Sequence
 
 import cv2
 import numpy as np
-from scipy.optimize import least_squares
+from scipy.optimize import least_squares, minimize
+from scipy.stats import rankdata
 from tqdm.auto import tqdm
 
 from ..errors import ShapeError
@@ -101,7 +117,7 @@ from .extrinsics import (
 )
 from .models import CameraModel
 
-__all__ = ["scan_lines", "lidar_edge_points", "image_edge_distance", "refine_extrinsics",
+__all__ = ["scan_lines", "lidar_edge_points", "image_edge_distance", "refine_extrinsics", "nid",
            "MIN_REFINE_FRAMES"]
 
 #: Fewest frames the refine accepts by default (one frame rarely constrains all six axes).
@@ -539,6 +555,101 @@ def _sample(field: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return (f00 * (1 - fu) + f01 * fu) * (1 - fv) + (f10 * (1 - fu) + f11 * fu) * fv
 
 
+def _reflectance_points(cloud, camera: CameraModel, T0: np.ndarray, pad: float, name: str
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """The points of a scan that can land in the image from the guess (within ``pad`` px),
+    and their intensities rank-normalised to [0, 1) (any unit, any monotone response)."""
+    if not isinstance(cloud, Cloud) or "intensity" not in cloud.fields:
+        raise ExtrinsicsError(f"frame {name}: the reflectance term (nid_weight > 0) needs an "
+                              "'intensity' field in the cloud")
+    pts = cloud.points
+    inten = np.asarray(cloud.fields["intensity"], dtype=np.float64).reshape(len(pts), -1)[:, 0]
+    ok = np.isfinite(pts).all(axis=1) & np.isfinite(inten)
+    pts, inten = pts[ok], inten[ok]
+    uv, front = camera.project(pts @ T0[:3, :3].T + T0[:3, 3])
+    keep = front & (uv[:, 0] > -pad) & (uv[:, 0] < camera.width + pad) & (
+        uv[:, 1] > -pad) & (uv[:, 1] < camera.height + pad)
+    pts, inten = pts[keep], inten[keep]
+    return pts, (rankdata(inten) - 0.5) / max(len(inten), 1)  # ties share their mean rank
+
+
+def _soft_joint_histogram(a: np.ndarray, b: np.ndarray, bins: int) -> np.ndarray:
+    """``(bins, bins)`` joint histogram of values in [0, 1], each sample spread bilinearly over
+    the four nearest bin centres (so that the histogram moves smoothly with the samples)."""
+    fa = np.clip(a, 0.0, 1.0) * (bins - 1)
+    fb = np.clip(b, 0.0, 1.0) * (bins - 1)
+    ia = np.minimum(fa.astype(np.int64), bins - 2)
+    ib = np.minimum(fb.astype(np.int64), bins - 2)
+    wa, wb = fa - ia, fb - ib
+    k = ia * bins + ib
+    n = bins * bins
+    h = (np.bincount(k, (1 - wa) * (1 - wb), n) + np.bincount(k + 1, (1 - wa) * wb, n)
+         + np.bincount(k + bins, wa * (1 - wb), n) + np.bincount(k + bins + 1, wa * wb, n))
+    return h.reshape(bins, bins)
+
+
+def nid(a: np.ndarray, b: np.ndarray, bins: int = 16) -> float:
+    """Normalised information distance of two samples of values in [0, 1]:
+    ``(H(A, B) - I(A; B)) / H(A, B)``, 0 when one determines the other, 1 when they are
+    independent (soft-binned joint histogram, :func:`_soft_joint_histogram`).
+
+    Examples
+    --------
+    >>> x = np.repeat(np.arange(16) / 15, 50)  # the bin centres: no spreading
+    >>> y = np.random.default_rng(0).permutation(x)
+    >>> round(nid(x, x), 6), round(nid(x, 1 - x), 6), nid(x, y) > 0.9
+    (0.0, 0.0, True)
+    """
+    h = _soft_joint_histogram(np.asarray(a, float), np.asarray(b, float), bins)
+    p = h / max(h.sum(), 1e-12)
+
+    def entropy(q):
+        q = q[q > 0]
+        return float(-(q * np.log(q)).sum())
+
+    hab = entropy(p.ravel())
+    if hab <= 0:
+        return 1.0
+    mi = entropy(p.sum(1)) + entropy(p.sum(0)) - hab
+    return (hab - mi) / hab
+
+
+class _NidTerm:
+    """LiDAR reflectance against image grey, per frame: the NID of the points' (rank-normalised)
+    intensities and the grey values where they project, at the blur of the level."""
+
+    def __init__(self, points, intensity, images, weight, bins):
+        self.points = points  # list of (M_f, 3)
+        self.values = intensity  # list of (M_f,) in [0, 1)
+        self.weight = float(weight)
+        self.bins = int(bins)
+        self.grey = [cv2.cvtColor(np.ascontiguousarray(g), cv2.COLOR_BGR2GRAY)
+                     if g.ndim == 3 else np.asarray(g) for g in images]
+        self._blurred: dict = {}
+
+    def image(self, f: int, cap: float) -> np.ndarray:
+        """Frame ``f``'s grey image (float, 0..1) at the blur of a level: sigma ``cap / 4`` px
+        within 1..4 (the edge caps 20, 8, 4 give 4, 2, 1)."""
+        sigma = float(np.clip(cap / 4.0, 1.0, 4.0))
+        key = (f, sigma)
+        if key not in self._blurred:
+            self._blurred[key] = cv2.GaussianBlur(self.grey[f].astype(np.float32), (0, 0),
+                                                  sigma) / 255.0
+        return self._blurred[key]
+
+    def costs(self, camera, T, cap) -> np.ndarray:
+        """NID per frame at ``T`` (1 for a frame with fewer than 100 points in the image)."""
+        w, h = camera.size
+        out = np.ones(len(self.points))
+        for f, (p, v) in enumerate(zip(self.points, self.values, strict=True)):
+            pc = p @ T[:3, :3].T + T[:3, 3]
+            uv, ok = camera.project(pc)
+            ok &= (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= h - 1)
+            if ok.sum() >= 100:
+                out[f] = nid(v[ok], _sample(self.image(f, cap), uv[ok]), self.bins)
+        return out
+
+
 class _Problem:
     """Edge points and distance fields of all frames, evaluated for a perturbation."""
 
@@ -552,6 +663,7 @@ class _Problem:
         self.group_w = [1.0] * len(edges)
         self.trans_prior_m = None
         self.x_prior = np.zeros(6)
+        self.nid: _NidTerm | None = None
 
     def project(self, x):
         T = perturb_transform(self.T0, x)
@@ -573,11 +685,20 @@ class _Problem:
             self.sel[i] = ok & (uv[:, 0] >= m) & (uv[:, 0] < w - m) & (uv[:, 1] >= m) & (
                 uv[:, 1] < h - m)
 
-    def residuals(self, x, cap, weights=None, prior=True):
+    def residuals(self, x, cap, weights=None, prior=True, nid_weights=None, with_nid=True):
         res = [gw * np.minimum(_sample(f, uv), cap) for f, uv, gw in
                zip(self.fields, self.project(x), self.group_w, strict=True)]
         r = np.concatenate(res) if res else np.zeros(0)
         r = r if weights is None else r * weights
+        if self.nid is not None and with_nid:
+            # one residual per frame: sqrt(weight * N * cap^2 * NID_f), so that the sum of
+            # squares is the edge term plus weight * NID in units of the mean capped edge
+            # distance squared over cap^2 (one unit of NID weighs as much as every edge point
+            # sitting at the cap)
+            nid_f = self.nid.costs(self.camera, perturb_transform(self.T0, x), cap)
+            scale = self.nid.weight * max(sum(int(s.sum()) for s in self.sel), 1) * cap ** 2
+            rn = np.sqrt(scale / len(nid_f) * nid_f)
+            r = np.concatenate([r, rn if nid_weights is None else rn * nid_weights])
         if prior and self.trans_prior_m is not None:
             # Gaussian prior on the translation change: one prior sigma costs as much as
             # one pixel of extra distance on every point
@@ -592,8 +713,8 @@ _SCALE = np.array([1e-2] * 3 + [1e-2] * 3)
 
 
 def _solve(prob: _Problem, x0: np.ndarray, caps: Sequence[float], weights=None,
-           max_nfev: int = 60, prior: bool = True, free: np.ndarray | None = None
-           ) -> tuple[np.ndarray, float]:
+           max_nfev: int = 60, prior: bool = True, free: np.ndarray | None = None,
+           nid_weights: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """Minimise the capped edge distance from ``x0`` over the ``free`` axes (default all)."""
     x = np.array(x0, dtype=np.float64)
     free = np.ones(6, bool) if free is None else np.asarray(free, bool)
@@ -605,11 +726,23 @@ def _solve(prob: _Problem, x0: np.ndarray, caps: Sequence[float], weights=None,
 
     z = x[free] / _SCALE[free]
     for cap in caps:
-        sol = least_squares(lambda zz, c=cap: prob.residuals(full(zz), c, weights, prior), z,
-                            method="trf", diff_step=0.05, max_nfev=max_nfev)
-        z = sol.x
+        def res(zz, c=cap):
+            return prob.residuals(full(zz), c, weights, prior, nid_weights)
+
+        if prob.nid is None:
+            z = least_squares(res, z, method="trf", diff_step=0.05, max_nfev=max_nfev).x
+        else:
+            # the reflectance term is far from a zero-residual problem (NID stays near 1), so
+            # no Gauss-Newton model of it: Nelder-Mead on the same sum of squares, its first
+            # simplex as wide as the level's blur (0.05 deg and 5 mm per px of blur sigma)
+            sigma = float(np.clip(cap / 4.0, 1.0, 4.0))
+            step = (sigma * np.r_[[np.radians(0.05)] * 3, [0.005] * 3] / _SCALE)[free]
+            simplex = np.vstack([z, z + np.diag(step)])
+            z = minimize(lambda zz: float(np.sum(res(zz) ** 2)), z, method="Nelder-Mead",
+                         options={"initial_simplex": simplex, "xatol": 0.01, "fatol": 1e-9,
+                                  "maxfev": 10 * max_nfev}).x
     x = full(z)
-    r = prob.residuals(x, caps[-1], weights, prior=False)
+    r = prob.residuals(x, caps[-1], weights, prior=False, nid_weights=nid_weights)
     return x, float(np.mean(r ** 2))
 
 
@@ -654,11 +787,13 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
                       use_intensity: bool = True, orient: float | None = 0.3,
                       across_weight: float = 0.0, trans_prior_m: float | None = 0.2,
                       n_bootstrap: int = 10, n_restarts: int = 4,
-                      hold_unobserved: bool = True, guess_sigma_m: float = 0.05,
+                      hold_unobserved: bool | None = None, guess_sigma_m: float = 0.05,
                       restart_deg: float = 0.5, restart_m: float = 0.05, seed: int = 0,
                       min_frames: int = MIN_REFINE_FRAMES, max_points_per_frame: int = 6000,
                       poor_rot_deg: float = POOR_ROT_DEG, poor_trans_m: float = POOR_TRANS_M,
                       edge_kwargs: dict | None = None, colour: bool = False,
+                      nid_weight: float = 0.0, nid_bins: int = 16,
+                      max_nid_points: int = 20000,
                       progress: bool = False) -> ExtrinsicsResult:
     """Refine ``T_cam_lidar`` without a target by aligning LiDAR discontinuities with image
     edges over several frames (module doc for the cost and the uncertainty).
@@ -694,6 +829,14 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
     n_restarts : int
         Solves restarted from the solution perturbed by ``restart_deg`` / ``restart_m`` in
         random directions (their spread shows flat directions of the cost).
+    hold_unobserved : bool or None
+        Hold a translation axis at the guess when its sigma exceeds ``guess_sigma_m`` (module
+        doc). None: with edges only, yes; with the reflectance term (``nid_weight > 0``), no:
+        it observes the translation, and its sigma is widened by restarts that end in a worse
+        local minimum of the NID (measured on KITTI: within 2.4 cm in 10 of 10 while the
+        sigma of x is 5-9 cm).
+    guess_sigma_m : float
+        How far off (m) the guess's translation is taken to be, per axis.
     seed : int
         Seed of the point subsampling, the restarts and the bootstrap.
     max_points_per_frame : int
@@ -704,6 +847,16 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
         Image edges of the strongest colour channel (:func:`image_edge_distance`): for scenes
         whose objects differ in colour more than in brightness (a rendered room); grey (the
         default) on KITTI, where colour adds texture edges.
+    nid_weight : float
+        Weight of the reflectance term (module doc): the normalised information distance
+        between the LiDAR intensity of every point in view and the image grey where it
+        projects, added to the edge cost (0: edges only). For real scans, whose reflectance
+        shows the road's paint and the walls' texture (KITTI: 10); the generated scenes'
+        intensity has no texture.
+    nid_bins : int
+        Bins per axis of the joint histogram of the reflectance term.
+    max_nid_points : int
+        Points per frame kept (random subset) for the reflectance term.
     progress : bool
         Progress bars over the starts and the uncertainty solves.
 
@@ -735,6 +888,9 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
     rng = np.random.default_rng(seed)
     t_start = time.perf_counter()
     edges, fields, group_w, group_frame = [], [], [], []
+    nid_points, nid_values = [], []
+    if not (np.isfinite(nid_weight) and nid_weight >= 0):
+        raise ExtrinsicsError(f"refine: nid_weight must be >= 0, got {nid_weight}")
     n_depth = n_int = 0
     ekw = dict(edge_kwargs or {})
     ekw.setdefault("across", across_weight > 0)
@@ -759,6 +915,13 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
             e, kind = e[pick], kind[pick]
         n_depth += int((kind != 1).sum())
         n_int += int((kind == 1).sum())
+        if nid_weight > 0:
+            p_, v_ = _reflectance_points(cloud, camera, T0, pad, name)
+            if len(p_) > max_nid_points:
+                pick = rng.choice(len(p_), max_nid_points, replace=False)
+                p_, v_ = p_[pick], v_[pick]
+            nid_points.append(p_)
+            nid_values.append(v_)
         if orient is None:
             groups = [(e, image_edge_distance(img, colour=colour), 1.0)]
         else:
@@ -781,6 +944,9 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
     prob = _Problem(camera, T0, edges, fields, margin=2.0)
     prob.group_w = group_w
     prob.trans_prior_m = trans_prior_m
+    if nid_weight > 0:
+        prob.nid = _NidTerm(nid_points, nid_values, [np.asarray(f[0]) for f in frames],
+                            nid_weight, nid_bins)
 
     def estimate(free: np.ndarray) -> np.ndarray:
         """Grid over the rotation, continuous solves from the best cells, a final polish."""
@@ -807,6 +973,7 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
         """
         prob2 = _Problem(camera, T, edges, fields, margin=2.0)
         prob2.group_w = group_w
+        prob2.nid = prob.nid
         prob2.select_inside(np.zeros(6))
         counts_sel = [int(sl.sum()) for sl in prob2.sel]
         gid = np.repeat(np.arange(len(edges)), counts_sel)
@@ -834,7 +1001,8 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
         for f in range(n_jack):
             wts = (fid != f).astype(np.float64)
             jack.append(_solve(prob2, np.zeros(6), caps[-1:], weights=wts, max_nfev=30,
-                               prior=False, free=free)[0])
+                               prior=False, free=free,
+                               nid_weights=(np.arange(len(frames)) != f).astype(float))[0])
             bar.update()
         # (c) restarts from perturbed solutions: along a flat direction of the cost they do
         # not come back
@@ -849,7 +1017,7 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
                                free=free)[0] * free)
             bar.update()
         bar.close()
-        r_fin = prob2.residuals(np.zeros(6), caps[-1], prior=False)
+        r_fin = prob2.residuals(np.zeros(6), caps[-1], prior=False, with_nid=False)
         parts = {"cov_bootstrap": _second_moment(boot) if boot else np.zeros((6, 6)),
                  "cov_jackknife": (len(jack) - 1) * _second_moment(jack) if len(jack) > 1
                  else np.zeros((6, 6)),
@@ -874,6 +1042,8 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
     t_again = 0.0
     cov, parts, r_final = uncertainty(T, all_free)
     held = np.zeros(6, bool)
+    if hold_unobserved is None:
+        hold_unobserved = nid_weight == 0
     if hold_unobserved:
         held[3:] = np.sqrt(np.clip(np.diag(cov)[3:], 0, None)) > guess_sigma_m
     if held.any():

@@ -53,6 +53,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--intensity-factor", type=float, default=None, metavar="F",
                    help="refine: an intensity edge is a step of F noise sigmas (default 4; 6 "
                         "for a scan whose intensity has no texture)")
+    p.add_argument("--nid-weight", type=float, default=0.0, metavar="W",
+                   help="refine: weight of the reflectance term, the NID of LiDAR intensity "
+                        "against image grey (0: edges only; 10 for real scans such as KITTI's, "
+                        "whose translation edges alone do not fix; slower)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="calibration",
                    help="folder of the exported files (default calibration/)")
@@ -164,12 +168,15 @@ def run(args: argparse.Namespace) -> int:
                                               and not args.intensity_factor > 0):
                 raise WorkbenchError("--across-weight must be >= 0 and --intensity-factor > 0, "
                                      f"got {args.across_weight} and {args.intensity_factor}")
+            if not (np.isfinite(args.nid_weight) and args.nid_weight >= 0):
+                raise WorkbenchError(f"--nid-weight must be >= 0, got {args.nid_weight}")
             from ..camera.extrinsics_refine import refine_extrinsics
 
             res = refine_extrinsics(frames, camera, T_init, frame_names=names,
                                     n_bootstrap=args.bootstrap, seed=args.seed,
                                     colour=args.colour_edges,
                                     across_weight=args.across_weight,
+                                    nid_weight=args.nid_weight, progress=not args.json,
                                     edge_kwargs=None if args.intensity_factor is None else
                                     {"intensity_factor": args.intensity_factor})
     except ExtrinsicsError as exc:
