@@ -50,7 +50,11 @@ the cost they do not come back, so the spread is the full step). An axis whose s
 the guess's own (``guess_sigma_m``, 5 cm) is held at the guess (``details["held_axes"]``; the
 data say less about it than the guess does) and the free axes are solved again, their
 restarts setting the held axes off by ``guess_sigma_m`` so that their sigma includes what a
-guess that far off does to them.
+guess that far off does to them. With the reflectance term, the bootstrap resamples the edge
+points only (the NID of a frame is one number), the jackknife leaves a frame's edges and its
+NID out, and the restarts that end in a worse local minimum of the NID widen the sigma: it
+is conservative there (KITTI: camera x 5-9 cm for an error of at most 2.4 cm), so no axis is
+held by default.
 
 Measured (seeded guesses 2 degrees / 5 cm off for generated scenes, 1-2 degrees / 3-5 cm off
 KITTI's own ``Tr_velo_to_cam``; see the report of issue 5):
