@@ -49,7 +49,7 @@ SLIDER_TO_MOVE = {"01_lidar_clustering.ipynb": "step", "02_lidar_preprocessing.i
                   "07_tracking.ipynb": "max_iou_distance",
                   "08_tabletop_recognition.ipynb": "scene"}
 
-RUN_TIMEOUT = 240  # seconds for "run all cells" of one notebook
+RUN_TIMEOUT = 420  # seconds for "run all cells" of one notebook (04 refines KITTI with NID)
 CHROME_FLAGS = [
     "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
     "--disable-background-networking", "--disable-component-update", "--disable-sync",
