@@ -350,8 +350,12 @@ class ExtrinsicsPanel:
         """Refine from the pose in force (one call to :func:`refine_extrinsics`); the sliders
         move to the result and the before/after is drawn."""
         T0 = self.T
-        res = refine_extrinsics(self.frames, self.camera, T0, frame_names=self.names,
-                                **self.refine_kwargs)
+        # the progress bars show where the before/after will (drawn in their place next), not
+        # in the calling cell's output, where closed bars would stay as dead widget views
+        with self.compare_view:
+            self.compare_view.clear_output()
+            res = refine_extrinsics(self.frames, self.camera, T0, frame_names=self.names,
+                                    **self.refine_kwargs)
         self.before, self.result = T0, res
         self._show_uncertainty()
         try:
@@ -387,9 +391,7 @@ class ExtrinsicsPanel:
     def _on_refine(self) -> None:
         self.status.value = "<small>refining…</small>"
         try:
-            with self.compare_view:  # the progress bar shows where the before/after will
-                self.compare_view.clear_output()
-                self.refine()
+            self.refine()
         except WorkbenchError as exc:
             self.status.value = (f"<span style='color:{_RED}'>refine failed: "
                                  f"{html.escape(str(exc))}</span>")
