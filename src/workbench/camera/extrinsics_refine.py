@@ -104,7 +104,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 from scipy.optimize import least_squares, minimize
-from scipy.stats import rankdata
+from scipy.stats import entropy, rankdata
 from tqdm.auto import tqdm
 
 from ..errors import ShapeError
@@ -559,6 +559,21 @@ def _sample(field: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return (f00 * (1 - fu) + f01 * fu) * (1 - fv) + (f10 * (1 - fu) + f11 * fu) * fv
 
 
+def _near_image(camera: CameraModel, T: np.ndarray, points: np.ndarray, pad: float
+                ) -> np.ndarray:
+    """Mask of the LiDAR points in front of the camera that project within ``pad`` px of the
+    image at ``T``."""
+    uv, ok = camera.project(points @ T[:3, :3].T + T[:3, 3])
+    return ok & (uv[:, 0] > -pad) & (uv[:, 0] < camera.width + pad) & (
+        uv[:, 1] > -pad) & (uv[:, 1] < camera.height + pad)
+
+
+def _level_blur(cap: float) -> float:
+    """Blur sigma (px) of the reflectance term at an edge level: ``cap / 4`` within 1..4 (the
+    caps 20, 8, 4 give 4, 2, 1)."""
+    return float(np.clip(cap / 4.0, 1.0, 4.0))
+
+
 def _reflectance_points(cloud, camera: CameraModel, T0: np.ndarray, pad: float, name: str
                         ) -> tuple[np.ndarray, np.ndarray]:
     """The points of a scan that can land in the image from the guess (within ``pad`` px),
@@ -570,9 +585,7 @@ def _reflectance_points(cloud, camera: CameraModel, T0: np.ndarray, pad: float, 
     inten = np.asarray(cloud.fields["intensity"], dtype=np.float64).reshape(len(pts), -1)[:, 0]
     ok = np.isfinite(pts).all(axis=1) & np.isfinite(inten)
     pts, inten = pts[ok], inten[ok]
-    uv, front = camera.project(pts @ T0[:3, :3].T + T0[:3, 3])
-    keep = front & (uv[:, 0] > -pad) & (uv[:, 0] < camera.width + pad) & (
-        uv[:, 1] > -pad) & (uv[:, 1] < camera.height + pad)
+    keep = _near_image(camera, T0, pts, pad)
     pts, inten = pts[keep], inten[keep]
     return pts, (rankdata(inten) - 0.5) / max(len(inten), 1)  # ties share their mean rank
 
@@ -605,16 +618,12 @@ def nid(a: np.ndarray, b: np.ndarray, bins: int = 16) -> float:
     (0.0, 0.0, True)
     """
     h = _soft_joint_histogram(np.asarray(a, float), np.asarray(b, float), bins)
-    p = h / max(h.sum(), 1e-12)
-
-    def entropy(q):
-        q = q[q > 0]
-        return float(-(q * np.log(q)).sum())
-
-    hab = entropy(p.ravel())
+    if not h.sum() > 0:
+        return 1.0
+    hab = float(entropy(h.ravel()))
     if hab <= 0:
         return 1.0
-    mi = entropy(p.sum(1)) + entropy(p.sum(0)) - hab
+    mi = float(entropy(h.sum(1)) + entropy(h.sum(0))) - hab
     return (hab - mi) / hab
 
 
@@ -632,9 +641,8 @@ class _NidTerm:
         self._blurred: dict = {}
 
     def image(self, f: int, cap: float) -> np.ndarray:
-        """Frame ``f``'s grey image (float, 0..1) at the blur of a level: sigma ``cap / 4`` px
-        within 1..4 (the edge caps 20, 8, 4 give 4, 2, 1)."""
-        sigma = float(np.clip(cap / 4.0, 1.0, 4.0))
+        """Frame ``f``'s grey image (float, 0..1) at the blur of a level (:func:`_level_blur`)."""
+        sigma = _level_blur(cap)
         key = (f, sigma)
         if key not in self._blurred:
             self._blurred[key] = cv2.GaussianBlur(self.grey[f].astype(np.float32), (0, 0),
@@ -739,8 +747,7 @@ def _solve(prob: _Problem, x0: np.ndarray, caps: Sequence[float], weights=None,
             # the reflectance term is far from a zero-residual problem (NID stays near 1), so
             # no Gauss-Newton model of it: Nelder-Mead on the same sum of squares, its first
             # simplex as wide as the level's blur (0.05 deg and 5 mm per px of blur sigma)
-            sigma = float(np.clip(cap / 4.0, 1.0, 4.0))
-            step = (sigma * np.r_[[np.radians(0.05)] * 3, [0.005] * 3] / _SCALE)[free]
+            step = (_level_blur(cap) * np.r_[[np.radians(0.05)] * 3, [0.005] * 3] / _SCALE)[free]
             simplex = np.vstack([z, z + np.diag(step)])
             z = minimize(lambda zz: float(np.sum(res(zz) ** 2)), z, method="Nelder-Mead",
                          options={"initial_simplex": simplex, "xatol": 0.01, "fatol": 1e-9,
@@ -908,11 +915,8 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
         cl = cloud if use_intensity else (cloud.points if isinstance(cloud, Cloud) else cloud)
         e, kind = lidar_edge_points(cl, **ekw)
         # keep edges that can land in the image (a generous margin for the guess being off)
-        pc = e @ T0[:3, :3].T + T0[:3, 3]
-        uv, ok = camera.project(pc)
         pad = 0.1 * camera.width
-        inside = ok & (uv[:, 0] > -pad) & (uv[:, 0] < camera.width + pad) & (
-            uv[:, 1] > -pad) & (uv[:, 1] < camera.height + pad)
+        inside = _near_image(camera, T0, e, pad)
         e, kind = e[inside], kind[inside]
         if len(e) > max_points_per_frame:
             pick = rng.choice(len(e), max_points_per_frame, replace=False)
