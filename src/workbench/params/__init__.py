@@ -13,8 +13,16 @@
   nodes with their source spans), :mod:`.address` (entries, namespaces and
   wildcards), :mod:`.edits` (span edits) and :mod:`.checks` (the checks against the
   schemas, :class:`Problem`).
+
+A params file is read strictly: a key written twice, a node close to a known node's
+name (``clustring_node``) and unknown keys are errors, and a read without a namespace
+never takes a node from another robot's namespace
+(:meth:`ParamsFile.default_namespace`). ``lenient=True`` on
+:meth:`ParamsFile.node_params` and :func:`load_node_params` ignores unknown keys with
+an :class:`UnknownKeyWarning`, as the deployed nodes ignore undeclared parameters.
 """
 
+from .checks import UnknownKeyWarning
 from .rosyaml import (
     ParamsFile,
     Problem,
@@ -65,6 +73,7 @@ __all__ = [
     "Tracker2DParams",
     "Tracker3DClustersParams",
     "Tracker3DMatchesParams",
+    "UnknownKeyWarning",
     "camera_from_projection_params",
     "check_value",
     "format_value",

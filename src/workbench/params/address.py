@@ -10,6 +10,17 @@ rclcpp applies them: ``*`` stands for one name token, ``**`` for any number of
 them (none included). A parameter's name is its dotted path below
 ``ros__parameters`` (``inflation_layer.inflation_radius``), as ROS names it.
 
+A node is *in* a namespace when an entry written for its name applies there: its
+own entry or a wildcard one that names it (``/**/clustering_node``). Entries whose
+node token is a wildcard (``/**``, ``loki_1/*``) add their values to every node they
+match but never make a node present, so a misspelt node is not read as its
+defaults. A read without a namespace never crosses into another robot's namespace:
+:func:`resolve` takes the namespace :func:`default_namespace` chooses (the caller
+says which node names count, see :meth:`ParamsFile.default_namespace
+<workbench.params.rosyaml.ParamsFile.default_namespace>`) or one nested below it
+(``loki_1/pcl_preprocessing_costmap``), and a node missing there is an error naming
+the namespaces that have it and a close name that is there.
+
 Examples
 --------
 >>> from .spans import compose
@@ -23,7 +34,9 @@ Examples
 
 from __future__ import annotations
 
+import difflib
 import re
+from collections.abc import Collection, Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -35,7 +48,10 @@ __all__ = [
     "PARAMS_KEY",
     "Entry",
     "Param",
+    "close_names",
+    "default_namespace",
     "entries_for",
+    "has_node",
     "fqn",
     "key_path",
     "merged_values",
@@ -70,6 +86,7 @@ class Entry:
     line: int
     params: dict
     pattern: re.Pattern | None
+    node_line: int = 0  # the line of the node's own key (the last name above ros__parameters)
 
     def is_literal(self, namespace: str, node: str) -> bool:
         """True when the entry is written for exactly this node."""
@@ -133,23 +150,39 @@ def read_entries(docs: list, name: str) -> list[Entry]:
     entries: list[Entry] = []
     for doc in docs:
         if isinstance(doc, Map):
-            _walk(doc, [], name, entries)
+            _walk(doc, [], [], name, entries)
         elif not (isinstance(doc, Scalar) and doc.raw == "" and doc.style is None):
             raise ParamsError(f"{name}:{doc.line}: not a ROS 2 params file (expected a "
                               "mapping of node names to ros__parameters)")
     if not entries:
         raise ParamsError(f"{name}:1: not a ROS 2 params file (no {PARAMS_KEY} anywhere)")
+    _refuse_duplicate_nodes(entries, name)
     return entries
 
 
-def _walk(node: Map, parts: list[str], name: str, entries: list[Entry]) -> None:
+def _refuse_duplicate_nodes(entries: list[Entry], name: str) -> None:
+    """One node written by two entries (``loki_1: n:`` and ``/loki_1/n:``): an error, both lines."""
+    first: dict[str, Entry] = {}
+    errors = []
+    for e in entries:
+        seen = first.setdefault(e.fqn, e)
+        if seen is not e:
+            errors.append(f"{name}:{e.node_line}: duplicate node '/{e.fqn}' (first at line "
+                          f"{seen.node_line})")
+    if errors:
+        raise ParamsError(errors)
+
+
+def _walk(node: Map, parts: list[str], lines: list[int], name: str,
+          entries: list[Entry]) -> None:
     for key, value in node.pairs:
         if key.raw == PARAMS_KEY:
             if not parts:
                 raise ParamsError(f"{name}:{key.line}: {PARAMS_KEY} without a node name")
             entries.append(_entry(parts, key, value, name))
+            entries[-1].node_line = lines[-1]
         elif isinstance(value, Map):
-            _walk(value, [*parts, key.raw], name, entries)
+            _walk(value, [*parts, key.raw], [*lines, key.line], name, entries)
         else:
             where = "/".join([*parts, key.raw])
             raise ParamsError(f"{name}:{key.line}: {where}: a value outside "
@@ -223,25 +256,94 @@ def entries_for(entries: list[Entry], namespace: str, node: str) -> list[Entry]:
     return [e for e in entries if e.matches(namespace, node)]
 
 
-def resolve(entries: list[Entry], name: str, node: str, namespace: str | None) -> str:
-    """The namespace to read ``node`` in: ``namespace`` checked, or the first that has it.
+def has_node(entries: list[Entry], namespace: str, node: str) -> bool:
+    """True when an entry written for ``node``'s name applies in ``namespace``.
+
+    Its own entry or a wildcard one that names it (``/**/clustering_node``); an entry
+    whose node token is a wildcard (``/**``) alone does not make the node present.
+    """
+    return any(e.node == node and e.matches(namespace, node) for e in entries)
+
+
+def close_names(name: str, known: Iterable[str], cutoff: float = 0.85) -> list[str]:
+    """Names of ``known`` that look like a misspelling of ``name`` (or it of them), closest first.
+
+    The same name in other letter case, or a :func:`difflib.get_close_matches` ratio of at
+    least ``cutoff`` (``clustring_node`` and ``clustering_node``: 0.97; the deployed
+    ``pcl_preprocessing_costmap`` and ``pcl_preprocessing_node``: 0.81, not close).
+    """
+    known = [k for k in dict.fromkeys(known) if k != name]
+    same_case = [k for k in known if k.lower() == name.lower()]
+    return same_case + [k for k in difflib.get_close_matches(name, known, n=3, cutoff=cutoff)
+                        if k not in same_case]
+
+
+def default_namespace(entries: list[Entry], preferred: Collection[str] = ()) -> str:
+    """The namespace a read without one takes.
+
+    The first namespace, in file order, with a literal entry for a node of
+    ``preferred`` (the nodes that have a schema); else the first with any literal
+    entry; else ``""`` (a file of wildcard entries only).
+    """
+    literal = [(e.namespace, e.node) for e in entries if e.pattern is None]
+    for ns, node in literal:
+        if node in preferred:
+            return ns
+    return literal[0][0] if literal else ""
+
+
+def resolve(entries: list[Entry], name: str, node: str, namespace: str | None,
+            default: str | None = None) -> str:
+    """The namespace to read ``node`` in: ``namespace``, or the chosen one; never another.
+
+    Parameters
+    ----------
+    entries : list of Entry
+    name : str
+        File name used in messages.
+    node : str
+        The node's name.
+    namespace : str, optional
+        The namespace asked for (``"loki_1"``, ``""`` for top level). None: ``default``
+        (:func:`default_namespace` when None), or the first namespace nested below it
+        that has the node (``loki_1/pcl_preprocessing_costmap``).
+    default : str, optional
+        The chosen namespace for ``namespace=None``.
 
     Raises
     ------
     ParamsError
-        When no entry applies to the node there, naming the namespaces that have it.
+        When the node is not there (:func:`has_node`), naming the namespace, the
+        namespaces that have the node and a misspelt node that is there.
     """
-    if namespace is None:
-        found = namespaces_with(entries, node)
-        if not found:
-            raise ParamsError(f"{name}: no node {node!r} in the file")
-        return found[0]
-    ns = namespace.strip("/")
-    if not entries_for(entries, ns, node):
-        others = namespaces_with(entries, node)
-        hint = f" (namespaces with it: {', '.join(map(repr, others))})" if others else ""
-        raise ParamsError(f"{name}: no node {node!r} in namespace {ns!r}{hint}")
-    return ns
+    if namespace is not None:
+        ns = namespace.strip("/")
+        if has_node(entries, ns, node):
+            return ns
+        raise ParamsError(_missing(entries, name, node, ns, chosen=False))
+    ns = default_namespace(entries) if default is None else default
+    if has_node(entries, ns, node):
+        return ns
+    if ns:
+        nested = [n for n in namespaces_with(entries, node) if n.startswith(ns + "/")]
+        if nested:
+            return nested[0]
+    raise ParamsError(_missing(entries, name, node, ns, chosen=True))
+
+
+def _missing(entries: list[Entry], name: str, node: str, ns: str, chosen: bool) -> str:
+    where = f"namespace {ns!r}" + (" (chosen: no namespace was given)" if chosen else "")
+    others = [n for n in namespaces_with(entries, node) if n != ns]
+    msg = f"{name}: no node {node!r} in {where}"
+    if others:
+        msg += f" (namespaces with it: {', '.join(map(repr, others))})"
+    here = {e.node: e for e in entries if e.namespace == ns and e.pattern is None}
+    near = close_names(node, here)
+    if near:
+        e = here[near[0]]
+        msg += (f"; {key_path(ns, e.node)} (line {e.node_line}): unknown node; did you mean "
+                f"{node}?")
+    return msg
 
 
 def merged_values(entries: list[Entry], namespace: str, node: str) -> dict[str, Any]:

@@ -12,18 +12,31 @@ is here, over the file's entries (:mod:`workbench.params.address`):
   errors an edit creates,
 - :func:`changed_values`: the fields of a tuned schema object that differ from the file.
 
-A node without a schema (``NODE_SCHEMAS``) is never checked: its values keep the
-types the file has (:func:`~workbench.params.edits.coerce_like_file`).
+A node without a schema (``NODE_SCHEMAS``) is not checked (its values keep the
+types the file has, :func:`~workbench.params.edits.coerce_like_file`) unless its name
+is close to a node that has one (``clustring_node``): that is an unknown node, an
+error with a did-you-mean, since the node that runs would get none of the values.
+The deployed file's other nodes (costmap, cameras, viz, lifecycle managers) are not
+close to any.
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 from ..errors import ParamsError
-from .address import Entry, Param, entries_for, key_path, merged_values, written_nodes
+from .address import (
+    Entry,
+    Param,
+    close_names,
+    entries_for,
+    key_path,
+    merged_values,
+    written_nodes,
+)
 from .rcl import normalise, same_value
 from .schema import (
     NODE_SCHEMAS,
@@ -37,6 +50,7 @@ from .schema import (
 
 __all__ = [
     "Problem",
+    "UnknownKeyWarning",
     "changed_values",
     "check_entries",
     "coerce_to_spec",
@@ -77,6 +91,13 @@ class Problem:
                 "line": self.line}
 
 
+UNKNOWN_KEY = "unknown key"
+
+
+class UnknownKeyWarning(UserWarning):
+    """An unknown key of a node read with ``lenient=True`` (ignored, as the deployed node does)."""
+
+
 # ---------------------------------------------------------------------------- checking
 
 
@@ -88,8 +109,9 @@ def check_entries(entries: list[Entry]) -> list[Problem]:
     ``1.0``), values out of range, ``min > max`` pairs. Warnings: missing keys (the
     node falls back to its built-in default), values that hit a defect of the
     deployed node (odd ``step``), and ``voxel_grid_x_res != voxel_grid_y_res``.
+    Unknown nodes (:func:`unknown_node_problems`) are errors.
     """
-    problems: list[Problem] = []
+    problems: list[Problem] = unknown_node_problems(entries)
     for ns, node in written_nodes(entries):
         cls = NODE_SCHEMAS.get(node)
         if cls is not None:
@@ -98,6 +120,39 @@ def check_entries(entries: list[Entry]) -> list[Problem]:
                     problems.append(p)
     return [p for p in problems if p.severity == "error"] + [
         p for p in problems if p.severity != "error"]
+
+
+def misspelt_schema_node(node: str) -> str | None:
+    """The schema node ``node`` looks like a misspelling of; None when it has a schema or is not close.
+
+    A name that extends a schema node's name (``clustering_node_2``, ``clustering_node2``:
+    a second instance) is not a misspelling.
+    """
+    if node in NODE_SCHEMAS:
+        return None
+    for known in close_names(node, NODE_SCHEMAS):
+        extends = node.startswith(known) and node[len(known)] in "_0123456789"
+        if not extends:
+            return known
+    return None
+
+
+def unknown_node_problems(entries: list[Entry]) -> list[Problem]:
+    """An error for each written node without a schema whose name is close to one with a schema.
+
+    ``loki_1.clustring_node: unknown node; did you mean clustering_node?``
+    """
+    out: list[Problem] = []
+    seen: set[tuple[str, str]] = set()
+    for e in entries:
+        if (e.namespace, e.node) in seen:
+            continue
+        seen.add((e.namespace, e.node))
+        known = misspelt_schema_node(e.node)
+        if known is not None:
+            out.append(Problem(key_path(e.namespace, e.node),
+                               f"unknown node; did you mean {known}?", "error", e.node_line))
+    return out
 
 
 def _entry_problems(entry: Entry, cls: type[NodeParams]) -> list[Problem]:
@@ -109,7 +164,7 @@ def _entry_problems(entry: Entry, cls: type[NodeParams]) -> list[Problem]:
         if spec is None:
             if not is_standard_key(key):
                 hint = suggest_key(key, list(by_name))
-                msg = "unknown key" + (f"; did you mean {hint!r}?" if hint else "")
+                msg = UNKNOWN_KEY + (f"; did you mean {hint!r}?" if hint else "")
                 out.append(Problem(path, msg, "error", p.line))
             continue
         msg = check_value(spec, p.value, ros_file=True)
@@ -158,16 +213,36 @@ def _node_issues(applying: list[Entry], ns: str, node: str,
     return out
 
 
-def node_params_from(entries: list[Entry], ns: str, cls: type[NodeParams]) -> NodeParams:
+def node_params_from(entries: list[Entry], ns: str, cls: type[NodeParams], *,
+                     lenient: bool = False) -> NodeParams:
     """The schema object of ``cls``'s node in ``ns``; missing keys take the schema defaults.
+
+    Parameters
+    ----------
+    entries : list of Entry
+    ns : str
+        The namespace (already resolved).
+    cls : type
+        The node's schema class.
+    lenient : bool
+        Unknown keys are ignored, as the deployed node ignores undeclared parameters,
+        each with an :class:`UnknownKeyWarning` naming its key path; other errors
+        still raise.
 
     Raises
     ------
     ParamsError
-        Listing every error of the node (unknown keys, wrong types, out of range).
+        Listing every error of the node (unknown keys unless ``lenient``, wrong types,
+        out of range), as :meth:`ParamsFile.check
+        <workbench.params.rosyaml.ParamsFile.check>` reports them.
     """
     node = cls.node_name
     errors = [p for p in node_problems(entries, ns, node, cls) if p.severity == "error"]
+    if lenient:
+        for p in errors:
+            if p.message.startswith(UNKNOWN_KEY):
+                warnings.warn(f"{p} (ignored: lenient)", UnknownKeyWarning, stacklevel=3)
+        errors = [p for p in errors if not p.message.startswith(UNKNOWN_KEY)]
     if errors:
         raise ParamsError([str(p) for p in errors])
     values = merged_values(entries, ns, node)

@@ -49,6 +49,7 @@ from ..errors import DataMissingError, ParamsError
 from ..io.atomic import atomic_write_bytes
 from .address import (
     Entry,
+    default_namespace,
     entries_for,
     key_path,
     merged_values,
@@ -75,6 +76,7 @@ from .rcl import (
     show_value,
 )
 from .schema import (
+    NODE_SCHEMAS,
     ClusteringParams,
     NodeParams,
     PclPreprocessingParams,
@@ -122,11 +124,19 @@ class ParamsFile:
     name : str
         File name used in messages.
 
+    Reading a node without a namespace (``namespace=None``) reads it in the
+    namespace :meth:`default_namespace` chooses, or in one nested below it; never in
+    another robot's namespace. Reads of a node with a schema (:meth:`node_params`)
+    refuse what :meth:`check` reports as errors, unknown keys included
+    (``lenient=True`` ignores those with a warning).
+
     Raises
     ------
     ParamsError
         When the text is not YAML, or not a params layout (no ``ros__parameters``),
-        naming the file and line.
+        or writes a key twice in one mapping or a node in two entries (both lines
+        named: ``p.yaml:12: duplicate key 'step' (first at line 9)``), naming the file
+        and line.
     """
 
     def __init__(self, text: str, name: str = "<string>") -> None:
@@ -187,15 +197,41 @@ class ParamsFile:
         """Namespaces that hold an entry for ``node``, in file order."""
         return namespaces_with(self._entries, node)
 
+    def default_namespace(self) -> str:
+        """The namespace every read without a namespace uses, chosen once per file.
+
+        The first namespace, in file order, that holds a node with a schema
+        (``loki_1`` in the deployed file, whose top-level ``map_server`` has none);
+        a file without such a node takes the first namespace that holds any node
+        written literally, and a file of wildcard entries only ``""``.
+        """
+        return default_namespace(self._entries, NODE_SCHEMAS)
+
+    def has_node(self, node: str, namespace: str | None = None) -> bool:
+        """True when a read of ``node`` in ``namespace`` (None: as :meth:`get` chooses) finds it."""
+        try:
+            self._resolve(node, namespace)
+        except ParamsError:
+            return False
+        return True
+
     def _resolve(self, node: str, namespace: str | None) -> str:
-        return resolve(self._entries, self.name, node, namespace)
+        default = self.default_namespace() if namespace is None else None
+        return resolve(self._entries, self.name, node, namespace, default)
 
     def flat(self, node: str, namespace: str | None = None) -> dict[str, Any]:
         """The node's parameters as ``dotted.name -> value`` (nested maps flattened, as ROS names them).
 
         Entries that match the node (its own and wildcard ones) are merged in
-        file order, later ones overriding. ``namespace=None`` takes the first
-        namespace that has the node.
+        file order, later ones overriding. ``namespace=None`` reads the node in
+        :meth:`default_namespace` or, when it is not there, in the first namespace
+        nested below it (``loki_1/pcl_preprocessing_costmap``).
+
+        Raises
+        ------
+        ParamsError
+            When the node is not in that namespace, naming the namespaces that have
+            it and a misspelt node that is there.
         """
         return merged_values(self._entries, self._resolve(node, namespace), node)
 
@@ -207,8 +243,8 @@ class ParamsFile:
         node : str
             Node name (``"clustering_node"``).
         namespace : str, optional
-            ``"loki_1"``; ``""`` for a top-level node; None for the first namespace
-            that has the node.
+            ``"loki_1"``; ``""`` for a top-level node; None: :meth:`default_namespace`
+            (or a namespace nested below it), as :meth:`flat`.
         """
         out: dict[str, Any] = {}
         for key, value in self.flat(node, namespace).items():
@@ -227,22 +263,36 @@ class ParamsFile:
         return out
 
     def node_params(
-        self, node: str | type[NodeParams], namespace: str | None = None
+        self, node: str | type[NodeParams], namespace: str | None = None, *,
+        lenient: bool = False,
     ) -> NodeParams:
         """The node's schema object (:class:`PclPreprocessingParams`, :class:`ClusteringParams`).
 
         Keys missing from the file take the schema defaults (the deployed values).
-        ``namespace=None`` reads the first namespace that has the node; the other
-        namespaces are not compared with it (use :meth:`check` or read each).
+
+        Parameters
+        ----------
+        node : str or type
+            Node name or schema class.
+        namespace : str, optional
+            ``"loki_1"``; None: :meth:`default_namespace`, the same for every node read
+            (the other namespaces are not compared with it: use :meth:`check`).
+        lenient : bool
+            Ignore unknown keys as the deployed node does (it reads only the
+            parameters it declares), warning with an
+            :class:`~workbench.params.checks.UnknownKeyWarning` per key path.
 
         Raises
         ------
         ParamsError
-            When the node is not in the file or its entry has errors (unknown keys,
-            wrong types, values out of range), listing every problem.
+            When the node is not in that namespace (naming the namespaces that have
+            it, and a misspelt node there: ``did you mean clustering_node?``) or its
+            entries have errors (unknown keys unless ``lenient``, wrong types, values
+            out of range), listing every problem.
         """
         cls = schema_for(node)
-        return node_params_from(self._entries, self._resolve(cls.node_name, namespace), cls)
+        return node_params_from(self._entries, self._resolve(cls.node_name, namespace), cls,
+                                lenient=lenient)
 
     def diff(self, other: ParamsFile) -> list[tuple[str, Any, Any]]:
         """Parameters that differ from ``other``: ``(path, value here, value there)``.
@@ -443,16 +493,18 @@ class ParamsFile:
 
 
 def load_node_params(
-    path: str | os.PathLike, namespace: str | None = None
+    path: str | os.PathLike, namespace: str | None = None, *, lenient: bool = False
 ) -> tuple[PclPreprocessingParams, ClusteringParams]:
-    """Read the two tuned nodes of a params file.
+    """Read the two tuned nodes of a params file, both from one namespace.
 
     Parameters
     ----------
     path : str or Path
         The params file.
     namespace : str, optional
-        Robot namespace (``"loki_1"``); None: the first namespace with each node.
+        Robot namespace (``"loki_1"``); None: :meth:`ParamsFile.default_namespace`.
+    lenient : bool
+        Ignore unknown keys with a warning (:meth:`ParamsFile.node_params`).
 
     Raises
     ------
@@ -463,7 +515,7 @@ def load_node_params(
     out, errors = [], []
     for cls in (PclPreprocessingParams, ClusteringParams):
         try:
-            out.append(pf.node_params(cls, namespace))
+            out.append(pf.node_params(cls, namespace, lenient=lenient))
         except ParamsError as exc:
             errors.extend(exc.problems)
     if errors:

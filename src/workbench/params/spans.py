@@ -6,7 +6,9 @@ and end marks in the text. :func:`compose` turns the events into
 offsets (and the 1-based line, 0-based column), so that an edit can replace
 exactly a value's characters and leave every other byte as it is. The tree is
 never dumped through ruamel. Aliases are refused (rcl refuses them); a key
-must be a scalar.
+must be a scalar, and a key written twice in one mapping (a parameter, a node or
+a namespace) is an error naming both lines: YAML loaders (and rcl) silently keep
+the last one, so the file would not say what runs.
 """
 
 from __future__ import annotations
@@ -87,6 +89,7 @@ class _Composer:
             problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
             raise ParamsError(f"{name}{line}: not valid YAML: {problem}") from None
         self.pos = 0
+        self.duplicates: list[str] = []
 
     def _next(self) -> Any:
         e = self.events[self.pos]
@@ -99,6 +102,8 @@ class _Composer:
             e = self._next()
             if isinstance(e, ev.DocumentStartEvent):
                 docs.append(self._node(self._next()))
+        if self.duplicates:
+            raise ParamsError(self.duplicates)
         return docs
 
     def _node(self, e: Any) -> Scalar | Seq | Map:
@@ -120,10 +125,15 @@ class _Composer:
                         end_event.end_mark.index + self.offset, line, col)
         if isinstance(e, ev.MappingStartEvent):
             pairs = []
+            seen: dict[str, Scalar] = {}
             while not isinstance(self.events[self.pos], ev.MappingEndEvent):
                 key = self._node(self._next())
                 if not isinstance(key, Scalar):
                     raise ParamsError(f"{self.name}:{key.line}: a key must be a plain name")
+                first = seen.setdefault(key.raw, key)
+                if first is not key:
+                    self.duplicates.append(f"{self.name}:{key.line}: duplicate key {key.raw!r} "
+                                           f"(first at line {first.line})")
                 pairs.append((key, self._node(self._next())))
             end_event = self._next()
             return Map(pairs, bool(e.flow_style), start,
@@ -151,7 +161,8 @@ def compose(text: str, name: str, offset: int = 0) -> list[Scalar | Seq | Map]:
     Raises
     ------
     ParamsError
-        Not YAML (naming the file and line), an alias, or a key that is not a scalar.
+        Not YAML (naming the file and line), an alias, a key that is not a scalar, or
+        keys written twice in one mapping (every such key, with both lines).
 
     Examples
     --------
