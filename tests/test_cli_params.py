@@ -24,7 +24,7 @@ def bad_file(ref_path, tmp_path) -> Path:
 
 def test_check_valid_file(ref_path, capsys):
     assert main(["params", "check", str(ref_path)]) == 0
-    assert capsys.readouterr().out == ""
+    assert capsys.readouterr().out == f"{ref_path}: ok (2 namespaces, 20 nodes checked)\n"
 
 
 def test_check_lists_errors_then_warnings(bad_file, capsys):
@@ -45,7 +45,9 @@ def test_check_warnings_only_exits_0(ref_path, tmp_path, capsys):
     path = tmp_path / "odd.yaml"
     path.write_text(ref_path.read_text().replace("step: 30", "step: 31"))
     assert main(["params", "check", str(path)]) == 0
-    assert len(capsys.readouterr().out.splitlines()) == 2
+    out = capsys.readouterr().out.splitlines()
+    assert [line.split(":")[0] for line in out[:2]] == ["warning", "warning"]
+    assert out[2] == f"{path}: ok (2 namespaces, 20 nodes checked, 2 warnings)"
 
 
 def test_check_missing_file_exits_2_with_one_line(tmp_path, capsys):

@@ -52,7 +52,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     d.set_defaults(func=run_diff)
 
 
-def _problems_of(path: Path) -> list[Problem]:
+def _problems_of(path: Path) -> tuple[list[Problem], ParamsFile | None]:
+    """The file's problems, and the file (None when it cannot be parsed: its errors are the problems)."""
     data = read_params_bytes(path)  # unreadable: WorkbenchError -> exit 2
     try:
         pf = ParamsFile.from_bytes(data, str(path))
@@ -62,20 +63,28 @@ def _problems_of(path: Path) -> list[Problem]:
             where, _, rest = msg.partition(f"{path}:")[2].partition(": ")
             line = int(where) if where.isdigit() else None
             out.append(Problem(str(path), rest if line else msg, "error", line))
-        return out
-    return pf.check()
+        return out, None
+    return pf.check(), pf
 
 
 def run_check(args: argparse.Namespace) -> int:
-    """``params check FILE [--json]``."""
-    problems = _problems_of(args.file)
+    """``params check FILE [--json]``: the problems, then ``FILE: ok (...)`` when there is no error."""
+    problems, pf = _problems_of(args.file)
+    failed = any(p.severity == "error" for p in problems)
     if args.json:
         print(json.dumps([p.to_dict() for p in problems], indent=2))
     else:
         for p in problems:
             where = f"{p.path}:{p.line}: {p.message}" if p.path == str(args.file) else str(p)
             print(f"{p.severity}: {where}")
-    return 1 if any(p.severity == "error" for p in problems) else 0
+        if not failed and pf is not None:
+            checked = pf.checked_nodes()
+            n_ns = len({ns for ns, _ in checked})
+            warned = len(problems)
+            tail = f", {warned} warning{'s' * (warned != 1)}" if warned else ""
+            print(f"{args.file}: ok ({n_ns} namespace{'s' * (n_ns != 1)}, {len(checked)} "
+                  f"node{'s' * (len(checked) != 1)} checked{tail})")
+    return 1 if failed else 0
 
 
 def _parse_assignment(text: str) -> tuple[str, str, object]:

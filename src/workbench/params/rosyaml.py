@@ -331,6 +331,10 @@ class ParamsFile:
         """
         return check_entries(self._entries)
 
+    def checked_nodes(self) -> list[tuple[str, str]]:
+        """The ``(namespace, node)`` entries :meth:`check` checks against a schema, in file order."""
+        return [(ns, n) for ns, n in self.nodes() if n in NODE_SCHEMAS]
+
     # ---------------------------------------------------------------- editing
     def set(self, node: str, key: str, value: Any, namespace: str | None = None) -> ParamsFile:
         """A new file with ``node``'s ``key`` set to ``value``.
