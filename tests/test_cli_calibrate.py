@@ -151,13 +151,15 @@ def test_exit_2_on_bad_arguments(capsys, chess_glob, extra, needle):
     [
         (["--board", "chessboard:9x6", "--params", "x.yaml"], "--params-out"),
         (["--board", "chessboard:9x6", "--model", "fisheye"], "invalid choice"),
-        (["--board", "chessboard:9x6", "--square", "big"], "invalid float"),
+        (["--board", "chessboard:9x6", "--square", "big"], "expected a number, got 'big'"),
+        (["--board", "chessboard:9x6", "--square", "-1"], "expected a number > 0"),
     ],
 )
 def test_exit_2_from_argparse(capsys, chess_glob, extra, needle):
-    with pytest.raises(SystemExit) as exc:
-        main(["calibrate", "intrinsics", "--images", chess_glob, "--square", "0.025", "--quiet", *extra])
-    assert exc.value.code == 2 and needle in capsys.readouterr().err
+    assert main(["calibrate", "intrinsics", "--images", chess_glob, "--square", "0.025",
+                 "--quiet", *extra]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0]
 
 
 def test_exit_2_on_bad_files(capsys, tmp_path, chess_glob):

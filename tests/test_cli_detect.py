@@ -98,9 +98,7 @@ def test_bad_files_exit_2_with_one_line(v8_model, image_dir, tmp_path, capsys, a
 
 
 def test_bad_layout_choice_exits_2(v8_model, image_dir):
-    with pytest.raises(SystemExit) as exc:
-        main(["detect", "--model", str(v8_model), str(image_dir), "--layout", "nope"])
-    assert exc.value.code == 2
+    assert main(["detect", "--model", str(v8_model), str(image_dir), "--layout", "nope"]) == 2
 
 
 def test_bench_detect_json(shared_file, tmp_path, capsys):

@@ -107,12 +107,10 @@ def test_bad_input_exits_2_with_one_line(rec, tmp_path, capsys, argv, words):
 
 
 def test_argparse_errors_exit_2(capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(["fuse", "--matcher", "greedy", "--data", "x"])
-    assert exc.value.code == 2
-    with pytest.raises(SystemExit) as exc:
-        main(["fuse"])  # --data or --kitti required
-    assert exc.value.code == 2
+    assert main(["fuse", "--matcher", "greedy", "--data", "x"]) == 2
+    assert main(["fuse"]) == 2  # --data or --kitti required
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all(line.startswith("workbench fuse: error:") for line in err)
 
 
 def test_kitti_with_yolox(shared_file, capsys):

@@ -125,12 +125,12 @@ def test_degenerate_boxes_and_empty_file(tmp_path, capsys):
 @pytest.mark.parametrize("args, message", [
     (["--tracker", "deepsort", "--min-hits", "3"], "--min-hits: not an option of --tracker deepsort"),
     (["--tracker", "sort", "--n-init", "2"], "--n-init: not an option of --tracker sort"),
-    (["--tracker", "deepsort", "--max-iou-distance", "1.5"], "--max-iou-distance must be in [0, 1]"),
-    (["--tracker", "deepsort", "--budget", "0"], "--budget must be >= 1"),
-    (["--tracker", "deepsort", "--n-init", "-1"], "--n-init must be >= 0"),
-    (["--tracker", "deepsort", "--matching-threshold", "-0.1"], "--matching-threshold must be >= 0"),
+    (["--tracker", "deepsort", "--max-iou-distance", "1.5"], "argument --max-iou-distance: expected a value in [0, 1]"),
+    (["--tracker", "deepsort", "--budget", "0"], "argument --budget: expected an integer >= 1"),
+    (["--tracker", "deepsort", "--n-init", "0"], "argument --n-init: expected an integer >= 1"),
+    (["--tracker", "deepsort", "--matching-threshold", "-0.1"], "argument --matching-threshold: expected a number >= 0"),
     (["--tracker", "deepsort", "--encoder", "m.onnx"], "--encoder needs --images"),
-    (["--tracker", "deepsort", "--motion-weight", "2"], "--motion-weight must be in [0, 1]"),
+    (["--tracker", "deepsort", "--motion-weight", "2"], "argument --motion-weight: expected a value in [0, 1]"),
     (["--tracker", "sort", "--images", "."], "--tracker deepsort only"),
     (["--tracker", "deepsort", "--images", "no_such_dir"], "images folder not found"),
 ])  # fmt: skip

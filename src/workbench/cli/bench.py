@@ -34,6 +34,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from .args import InPath, OutFile, count, seed
+
 __all__ = ["register", "run"]
 
 
@@ -46,14 +48,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "ratio to the reference measured in the same run.",
     )
     p.add_argument("target", choices=["lidar", "cluster-scaling", "calibrate", "detect", "fusion", "track", "tabletop"], help="what to benchmark")
-    p.add_argument("--repeat", type=int, default=None,
+    p.add_argument("--repeat", type=count, default=None,
                    help="runs per stage (default 7; 3 for cluster-scaling, 50 for detect, 100 "
                    "for fusion, 5 for track)")
-    p.add_argument("--threads", type=int, default=None,
+    p.add_argument("--threads", type=count, default=None,
                    help="detect: onnxruntime threads (default: all cores)")
-    p.add_argument("--seed", type=int, default=0, help="simulation seed (default 0)")
+    p.add_argument("--seed", type=seed, default=0, help="simulation seed (default 0)")
     p.add_argument("--no-pcl", action="store_true", help="do not run pcl-tools")
-    p.add_argument("--kitti", default=None, metavar="DIR",
+    p.add_argument("--kitti", type=InPath, default=None, metavar="DIR",
                    help="lidar, cluster-scaling: KITTI training folder whose velodyne/*.bin "
                    "frames are used (default: ../shared/data/kitti/training; lidar skips "
                    "them when absent)")
@@ -61,10 +63,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--sizes", default=None,
                    help="cluster-scaling: comma-separated point counts, increasing "
                    "(default 10000,30000,100000,300000,1000000)")
-    p.add_argument("--plot", default=None, metavar="PNG",
+    p.add_argument("--plot", type=OutFile, default=None, metavar="PNG",
                    help="cluster-scaling: write the time and memory plot to this file")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
-    p.add_argument("--out", default=None, help="also write the JSON result to this file")
+    p.add_argument("--out", type=OutFile, default=None,
+                   help="also write the JSON result to this file")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -101,10 +104,11 @@ def run(args: argparse.Namespace) -> int:
         sizes = SCALING_SIZES
         if args.sizes is not None:
             try:
-                sizes = tuple(int(v) for v in args.sizes.split(","))
-            except ValueError:
+                sizes = tuple(count(v) for v in args.sizes.split(","))
+            except (ValueError, argparse.ArgumentTypeError):
                 raise WorkbenchError(f"bench cluster-scaling: --sizes: expected comma-separated "
-                                     f"integers, got {args.sizes!r}") from None
+                                     f"integers from 1 to 10,000,000, got {args.sizes!r}"
+                                     ) from None
         result = run_cluster_scaling(repeat, sizes=sizes, kitti_dir=args.kitti,
                                      use_pcl=not args.no_pcl, progress=not args.quiet,
                                      plot=args.plot)

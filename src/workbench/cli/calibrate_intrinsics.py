@@ -23,6 +23,7 @@ from pathlib import Path
 
 from ..camera import Board, CalibrationError, IntrinsicsResult, calibrate_intrinsics
 from ..camera.intrinsics import CalibrationInputError
+from .args import InGlob, InPath, OutFile, positive_float
 
 __all__ = ["register", "run"]
 
@@ -38,12 +39,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "outlier views, report per-view errors and camera_calibration's coverage, and write "
         "camera_info / OpenCV YAML / projection_node params.",
     )
-    p.add_argument("--images", required=True, metavar="GLOB",
+    p.add_argument("--images", required=True, type=InGlob, metavar="GLOB",
                    help="image files (a glob such as 'calib/*.jpg', or a folder)")
     p.add_argument("--board", required=True, metavar="SPEC",
                    help="chessboard:COLSxROWS (inner corners) or charuco:COLSxROWS:DICT (squares)")
-    p.add_argument("--square", required=True, type=float, metavar="M", help="square side in metres")
-    p.add_argument("--marker", type=float, default=None, metavar="M",
+    p.add_argument("--square", required=True, type=positive_float, metavar="M", help="square side in metres")
+    p.add_argument("--marker", type=positive_float, default=None, metavar="M",
                    help="ArUco marker side in metres (ChArUco)")
     p.add_argument("--model", default="plumb_bob",
                    choices=["plumb_bob", "rational_polynomial", "equidistant"],
@@ -51,13 +52,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--fix-aspect", action="store_true", help="fx = fy (CALIB_FIX_ASPECT_RATIO)")
     p.add_argument("--zero-tangent", action="store_true", help="p1 = p2 = 0 (CALIB_ZERO_TANGENT_DIST)")
     p.add_argument("--name", default="camera", help="camera_name written to the files")
-    p.add_argument("--out", type=Path, default=None, metavar="FILE.yaml",
+    p.add_argument("--out", type=OutFile, default=None, metavar="FILE.yaml",
                    help="write ROS camera_info YAML")
-    p.add_argument("--opencv", type=Path, default=None, metavar="FILE.yml",
+    p.add_argument("--opencv", type=OutFile, default=None, metavar="FILE.yml",
                    help="write OpenCV FileStorage YAML")
-    p.add_argument("--params", type=Path, default=None, metavar="FILE",
+    p.add_argument("--params", type=InPath, default=None, metavar="FILE",
                    help="ROS 2 params file with a projection_node (needs --params-out)")
-    p.add_argument("--params-out", type=Path, default=None, metavar="FILE",
+    p.add_argument("--params-out", type=OutFile, default=None, metavar="FILE",
                    help="where to write FILE with projection_node's K and D replaced")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -143,7 +144,6 @@ def run(args: argparse.Namespace) -> int:
 
 def write_outputs(res: IntrinsicsResult, args: argparse.Namespace, params_file=None) -> list[Path]:
     """Write the files asked for; every file atomically. Returns the paths written."""
-    from ..io.calibration import write_camera_info, write_opencv_yaml
 
     new_params = None
     if params_file is not None:  # build everything before writing anything
@@ -153,9 +153,12 @@ def write_outputs(res: IntrinsicsResult, args: argparse.Namespace, params_file=N
         for ns in params_file.namespaces_with("projection_node"):  # K and D only, per namespace
             base = params_file.node_params(ProjectionParams, ns)
             new_params = new_params.apply(projection_params_from_camera(res.camera, base=base), ns)
-    written = []
+    from ..io.atomic import FileSet
+    from ..io.calibration import camera_info_text, opencv_yaml_text
+
+    files: list[tuple[Path, str]] = []
     if args.out is not None:
-        written.append(Path(write_camera_info(args.out, res.camera)))
+        files.append((Path(args.out), camera_info_text(res.camera)))
     if args.opencv is not None:
         extra = {
             "nframes": len(res.per_view),
@@ -166,7 +169,10 @@ def write_outputs(res: IntrinsicsResult, args: argparse.Namespace, params_file=N
         }
         if res.board.marker is not None:
             extra["marker_size"] = res.board.marker
-        written.append(Path(write_opencv_yaml(args.opencv, res.camera, extra=extra)))
+        files.append((Path(args.opencv), opencv_yaml_text(res.camera, extra=extra)))
     if new_params is not None:
-        written.append(Path(new_params.save(args.params_out)))
-    return written
+        files.append((Path(args.params_out), new_params.text))
+    with FileSet() as fs:  # all the files or none; a replaced params file is backed up
+        for path, text in files:
+            fs.add(path, text, backup=new_params is not None and path == Path(args.params_out))
+    return [p for p, _ in files]

@@ -32,7 +32,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..io.atomic import atomic_write_bytes, atomic_write_json
+from ..io.atomic import OutputFolder, atomic_write_bytes, atomic_write_json
+from .args import InPath, OutDir, iou, seed
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -42,17 +43,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Generate the sample scenario when missing, run the deployed LiDAR chain "
         "on every frame with the sample rig's params, print a summary and write results.",
     )
-    p.add_argument("--data", type=Path, default=None,
+    p.add_argument("--data", type=InPath, default=None,
                    help="a recording with ground truth to score; generated there when missing "
                         "(default data/sample, the sample scenario)")
-    p.add_argument("--params", type=Path, default=None,
+    p.add_argument("--params", type=InPath, default=None,
                    help="params file in the deployed layout (default: the sample rig's)")
     p.add_argument("--namespace", default=None, help="robot namespace to read (default: first)")
-    p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder")
-    p.add_argument("--iou", type=float, default=0.3, help="BEV IoU threshold of a match")
-    p.add_argument("--iou-2d", type=float, default=0.5,
+    p.add_argument("--out", type=OutDir, default=OutDir("out/demo"),
+                   help="output folder (default out/demo): a new one, or the folder of an "
+                        "earlier demo run, whose files are replaced exactly (its marker "
+                        "lists them); any other folder is left untouched")
+    p.add_argument("--iou", type=iou, default=0.3, help="BEV IoU threshold of a match, (0, 1]")
+    p.add_argument("--iou-2d", type=iou, default=0.5,
                    help="image IoU threshold of a 2D match (camera detections)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the simulated 2D detector")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the simulated 2D detector")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
     p.set_defaults(func=run)
 
@@ -65,6 +69,20 @@ def _table(rows: list[list[str]]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Handler of ``workbench demo``: everything is written into a staged folder that
+    replaces ``--out`` only when the run is complete."""
+    progress = not args.no_progress
+    final: Path = args.out
+    folder = OutputFolder(final, "demo", overwrite=args.overwrite, own_run=True)
+    with folder:
+        printed = _run(args, folder.staging, progress)
+    _print_all(final, *printed)
+    return 0
+
+
+def _run(args: argparse.Namespace, out: Path, progress: bool):
+    """Run and write everything into ``out`` (the staged folder); return what
+    :func:`_print_all` prints."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -76,7 +94,6 @@ def run(args: argparse.Namespace) -> int:
     from ..sample import ensure_sample, sample_params_path
     from ..viz import plot_bev
 
-    progress = not args.no_progress
     if args.data is not None and (args.data / "pcl").is_dir():
         data = args.data  # an existing recording (with ground truth): scored as it is
     else:
@@ -88,10 +105,9 @@ def run(args: argparse.Namespace) -> int:
     rec = Recording.open(data)
 
     frames, summary = evaluate_chain(rec, pre, clu, iou_threshold=args.iou, progress=progress)
-    deployed = _deployed_part(args.out, rec, pf, pre, clu, summary, args, progress)
+    deployed = _deployed_part(out, rec, pf, pre, clu, summary, args, progress)
     camera = _camera_part(rec, pf, args, progress)
 
-    out: Path = args.out
     (out / "detections").mkdir(parents=True, exist_ok=True)
     for f in frames:
         atomic_write_json(out / "detections" / f"frame{f.index:06d}.json", {
@@ -133,7 +149,11 @@ def run(args: argparse.Namespace) -> int:
     if rec.has_ground_truth:
         summary_doc["tracking"] = _tracking_part(out, rec, pf, frames, camera, ffs, args)
     atomic_write_json(out / "summary.json", summary_doc)
+    return frames, summary, deployed, camera, summary_doc, args.iou
 
+
+def _print_all(out: Path, frames, summary, deployed, camera, summary_doc, iou_threshold) -> None:
+    """Print the tables and the files written into ``out``."""
     stage_names = list(summary["points"])
     rows = [["frame", *stage_names, "clusters", "tp", "fp", "fn",
              *[f"{k} ms" for k in summary["ms"]]]]
@@ -145,7 +165,7 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"\n{summary['frames']} frames  precision {summary['precision']:.3f}  "
         f"recall {summary['recall']:.3f}  F1 {summary['f1']:.3f}  "
-        f"mean IoU {summary['mean_iou']:.3f}  (BEV IoU >= {args.iou})"
+        f"mean IoU {summary['mean_iou']:.3f}  (BEV IoU >= {iou_threshold})"
     )
     print("median ms per stage: " + ", ".join(f"{k} {v:.2f}" for k, v in summary["ms"].items()))
     print(f"wrote {out}/summary.json, bev.png, params.yaml, detections/ ({len(frames)} files)")
@@ -155,7 +175,6 @@ def run(args: argparse.Namespace) -> int:
         _print_fusion(summary_doc["fusion"], out)
     if "tracking" in summary_doc:
         _print_tracking(summary_doc["tracking"], out)
-    return 0
 
 
 # --- the deployed chain (map frame, mapCrop, enableAgg) ---------------------------------

@@ -20,7 +20,9 @@ import json
 import sys
 from pathlib import Path
 
-__all__ = ["image_paths", "register", "run"]
+from .args import InPath, OutFile, OutFolder, count, probability
+
+__all__ = ["draw_names", "image_paths", "register", "run"]
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".pgm", ".ppm", ".webp")
 
@@ -36,24 +38,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Run an ONNX detector (YOLOv5/v8/11, end-to-end, YOLOX, darknet, NanoDet, "
         "YOLOv8-seg; layout recognised from the outputs) on images or folders of images.",
     )
-    p.add_argument("inputs", nargs="+", metavar="IMAGE_OR_DIR", help="image files or folders")
-    p.add_argument("--model", required=True, type=Path, help="the .onnx model file")
-    p.add_argument("--names", type=Path, default=None,
+    p.add_argument("inputs", nargs="+", type=InPath, metavar="IMAGE_OR_DIR",
+                   help="image files or folders")
+    p.add_argument("--model", required=True, type=InPath, help="the .onnx model file")
+    p.add_argument("--names", type=InPath, default=None,
                    help="class names (.names / .txt, one per line, or YAML); default: model metadata")
-    p.add_argument("--conf", type=float, default=0.25, help="score threshold (default 0.25)")
-    p.add_argument("--iou", type=float, default=0.45, help="NMS IoU threshold (default 0.45)")
+    p.add_argument("--conf", type=probability, default=0.25, help="score threshold (default 0.25)")
+    p.add_argument("--iou", type=probability, default=0.45, help="NMS IoU threshold (default 0.45)")
     p.add_argument("--layout", choices=LAYOUTS, default=None,
                    help="output layout (default: recognised from the output shapes)")
     p.add_argument("--preset", choices=sorted(PRESETS), default=None,
                    help="preprocessing (default: the layout's)")
     p.add_argument("--agnostic", action="store_true", help="class-agnostic NMS")
-    p.add_argument("--max-det", type=int, default=300, help="detections per image (default 300)")
+    p.add_argument("--max-det", type=count, default=300, help="detections per image (default 300)")
     p.add_argument("--input-size", default=None, metavar="HxW",
                    help="input size for models with dynamic axes, e.g. 480x640")
-    p.add_argument("--threads", type=int, default=None, help="onnxruntime threads (default: all)")
-    p.add_argument("--draw", type=Path, default=None, metavar="OUT_DIR",
+    p.add_argument("--threads", type=count, default=None, help="onnxruntime threads (default: all)")
+    p.add_argument("--draw", type=OutFolder, default=None, metavar="OUT_DIR",
                    help="write annotated images into this folder")
-    p.add_argument("--mot", type=Path, default=None, metavar="FILE",
+    p.add_argument("--mot", type=OutFile, default=None, metavar="FILE",
                    help="write the detections as MOT challenge txt")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -76,6 +79,23 @@ def image_paths(inputs: list[str]) -> list[Path]:
             out.append(path)
         else:
             raise ImageError(f"{path}: no such image file or folder")
+    return out
+
+
+def draw_names(paths: list[Path]) -> list[str]:
+    """The file name each image's drawing gets in ``--draw``: its own name (``_1``, ``_2``
+    added when two inputs share one), as PNG when OpenCV cannot write the suffix."""
+    used: set[str] = set()
+    out = []
+    for path in paths:
+        suffix = path.suffix.lower()
+        ext = suffix if suffix in (".jpg", ".jpeg", ".png", ".bmp") else ".png"
+        name, k = path.stem + ext, 1
+        while name in used:
+            name = f"{path.stem}_{k}{ext}"
+            k += 1
+        used.add(name)
+        out.append(name)
     return out
 
 
@@ -125,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
 
     from ..detect import Detector, read_image
     from ..errors import WorkbenchError
-    from ..io.atomic import atomic_write_bytes
+    from ..io.atomic import atomic_write_bytes, check_output_file
     from ..io.mot import MotTable, write_mot
 
     if not 0.0 <= args.conf <= 1.0 or not 0.0 <= args.iou <= 1.0:
@@ -133,6 +153,14 @@ def run(args: argparse.Namespace) -> int:
     if args.max_det < 1:
         raise WorkbenchError(f"--max-det must be >= 1, got {args.max_det}")
     paths = image_paths(args.inputs)
+    drawn = draw_names(paths)
+    inputs = [("IMAGE", str(p)) for p in paths] + [("--model", str(args.model))]
+    if args.draw is not None:  # every drawn file checked before the first is written
+        for name in drawn:
+            check_output_file(args.draw / name, overwrite=args.overwrite, inputs=inputs,
+                              flag="--draw")
+    if args.mot is not None:
+        check_output_file(args.mot, overwrite=args.overwrite, inputs=inputs, flag="--mot")
     det = Detector(
         args.model, names=args.names, layout=args.layout, conf=args.conf, iou=args.iou,
         preset=args.preset, agnostic=args.agnostic, max_det=args.max_det,
@@ -142,23 +170,16 @@ def run(args: argparse.Namespace) -> int:
         if args.draw.exists() and not args.draw.is_dir():
             raise WorkbenchError(f"--draw {args.draw}: exists and is not a folder")
         args.draw.mkdir(parents=True, exist_ok=True)
-    results, all_dets, used = [], [], set()
+    results, all_dets = [], []
     show = not args.quiet and len(paths) > 1
-    for path in tqdm(paths, desc="detect", unit="image", disable=not show, file=sys.stderr):
+    for path, name in tqdm(list(zip(paths, drawn, strict=True)), desc="detect", unit="image",
+                           disable=not show, file=sys.stderr):
         image = read_image(path)
         d = det.detect(image)
         all_dets.append(d)
         results.append({"image": str(path), "detections": d.to_dicts()})
         if args.draw is not None:
-            name = path.name
-            k = 1
-            while name in used:
-                name = f"{path.stem}_{k}{path.suffix}"
-                k += 1
-            used.add(name)
-            ext = path.suffix.lower() if path.suffix.lower() in (".jpg", ".jpeg", ".png", ".bmp") else ".png"
-            if ext != path.suffix.lower():
-                name = Path(name).stem + ext
+            ext = Path(name).suffix
             ok, buf = cv2.imencode(ext, draw_detections(image, d))
             if not ok:
                 raise WorkbenchError(f"{path}: cannot encode the annotated image as {ext}")

@@ -26,6 +26,7 @@ import json
 from pathlib import Path
 
 from ..errors import WorkbenchError
+from .args import MAX_COUNT, InPath, probability, seed
 
 __all__ = ["parse_frames", "read_detections", "register", "run"]
 
@@ -40,34 +41,34 @@ def register(sub: argparse._SubParsersAction) -> None:
         "boxes; with truth, the label-transfer precision / recall / F1 per frame.",
     )
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--data", type=Path, help="a recording with a camera (image/, "
+    src.add_argument("--data", type=InPath, help="a recording with a camera (image/, "
                      "camera_info.yaml; ground_truth.json for the truth and --simulated)")
-    src.add_argument("--kitti", type=Path, metavar="TRAINING_DIR",
+    src.add_argument("--kitti", type=InPath, metavar="TRAINING_DIR",
                      help="KITTI training/ (velodyne, image_2, calib, label_2)")
     p.add_argument("--frames", default=None,
                    help="frames, e.g. 0,2,5-9 (default: all; KITTI: the velodyne files)")
-    p.add_argument("--params", type=Path, default=None,
+    p.add_argument("--params", type=InPath, default=None,
                    help="params file, deployed layout (default: the sample rig's; KITTI: "
                         "resources/kitti_fusion_params.yaml)")
     p.add_argument("--namespace", default=None, help="robot namespace (default: first)")
     det = p.add_mutually_exclusive_group()
-    det.add_argument("--detections", type=Path, metavar="FILE_OR_DIR",
+    det.add_argument("--detections", type=InPath, metavar="FILE_OR_DIR",
                      help="Detection2DArray JSON: a folder of frameNNNNNN.json or a JSON list")
-    det.add_argument("--model", type=Path, metavar="M.onnx", help="an ONNX detector")
+    det.add_argument("--model", type=InPath, metavar="M.onnx", help="an ONNX detector")
     det.add_argument("--simulated", action="store_true",
                      help="the simulated detector on the truth 2D boxes (generated recordings)")
     det.add_argument("--hsv", action="store_true",
                      help="colour segmentation with the sample classes' ranges")
-    p.add_argument("--names", type=Path, default=None, help="class names of --model")
-    p.add_argument("--conf", type=float, default=None,
+    p.add_argument("--names", type=InPath, default=None, help="class names of --model")
+    p.add_argument("--conf", type=probability, default=None,
                    help="keep detections with score > this (default: the params file's "
                         "detectorv5_node conf_thres, else 0.25; 0 for --hsv)")
     p.add_argument("--matcher", choices=("deployed", "hungarian"), default="deployed")
-    p.add_argument("--tresh", type=float, default=None,
+    p.add_argument("--tresh", type=probability, default=None,
                    help="IoU threshold (default: detection_matcher_node tresh)")
     p.add_argument("--only-match", action="store_true", default=None,
                    help="publish only the matched boxes (default: the params file's)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the simulated detector")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the simulated detector")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -86,6 +87,9 @@ def parse_frames(text: str | None, name: str = "--frames") -> list[int] | None:
                 lo, hi = int(a), int(b)
                 if hi < lo:
                     raise ValueError
+                if hi - lo >= MAX_COUNT:
+                    raise WorkbenchError(f"{name}: range {part} holds {hi - lo + 1:,} frames; "
+                                         f"at most {MAX_COUNT:,} at once")
                 out.extend(range(lo, hi + 1))
             else:
                 out.append(int(part))
@@ -206,7 +210,7 @@ def run(args: argparse.Namespace) -> int:
 
     _check(args)
     frames = parse_frames(args.frames)
-    progress = not (args.quiet or args.json)
+    progress = not args.quiet  # bars go to stderr: stdout stays pure JSON
     default_params = kitti_params_path() if args.kitti is not None else sample_params_path()
     params_path = args.params or default_params
     pf = ParamsFile.load(params_path)

@@ -28,6 +28,7 @@ import json
 from pathlib import Path
 
 from ..errors import DataMissingError, WorkbenchError
+from .args import InPath, seed
 
 __all__ = ["register", "run"]
 
@@ -41,20 +42,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "on one cloud with the values of a ROS 2 params file.",
     )
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--cloud", help="input .pcd file (sensor frame)")
-    src.add_argument("--recording", help="a recording folder: run the chain over the sequence "
+    src.add_argument("--cloud", type=InPath, help="input .pcd file (sensor frame)")
+    src.add_argument("--recording", type=InPath, help="a recording folder: run the chain over the sequence "
                      "(map frame, mapCrop, enableAgg)")
-    p.add_argument("--map", default=None, help="nav2 map YAML for mapCrop (default: the "
+    p.add_argument("--map", type=InPath, default=None, help="nav2 map YAML for mapCrop (default: the "
                    "recording's map/map.yaml)")
-    p.add_argument("--poses", default=None, help="poses.csv, T_map_lidar per cloud (default: "
+    p.add_argument("--poses", type=InPath, default=None, help="poses.csv, T_map_lidar per cloud (default: "
                    "the recording's poses.csv)")
     p.add_argument("--whole-map", action="store_true", help="costmap over the whole map, not "
                    "the deployed 15 m rolling window around the robot")
     p.add_argument("--evaluate", action="store_true", help="score the sequence against the "
                    "recording's ground truth, beside the single-frame chain")
-    p.add_argument("--params", required=True, help="ROS 2 params YAML with both nodes")
+    p.add_argument("--params", type=InPath, required=True, help="ROS 2 params YAML with both nodes")
     p.add_argument("--namespace", default=None, help="robot namespace (default: the first one)")
-    p.add_argument("--floor-seed", type=int, default=0, help="seed of the floor RANSAC (default 0)")
+    p.add_argument("--floor-seed", type=seed, default=0, help="seed of the floor RANSAC (default 0)")
     p.add_argument("--json", action="store_true", help="print a JSON document instead of a table")
     p.set_defaults(func=run)
 

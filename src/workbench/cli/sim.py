@@ -9,8 +9,10 @@ import json
 import numpy as np
 
 from ..errors import WorkbenchError
+from ..io.atomic import MARKER, check_folder_replaceable, write_marker
 from ..io.recording import Recording
 from ..sim import LIDARS, Room, SceneConfig, simulate
+from .args import OutDir, count, finite, nonneg_float, nonneg_int, positive_float, seed
 
 CAMERA_MODELS = ("plumb_bob", "equidistant")
 
@@ -29,16 +31,16 @@ def register(subparsers) -> None:
             "instead (see `workbench sim calib --help`)."
         ),
     )
-    p.add_argument("--frames", type=int, default=20, help="number of frames (default 20)")
-    p.add_argument("--seed", type=int, default=0, help="seed of scene and noise (default 0)")
+    p.add_argument("--frames", type=count, default=20, help="number of frames (default 20)")
+    p.add_argument("--seed", type=seed, default=0, help="seed of scene and noise (default 0)")
     p.add_argument(
         "--lidar", choices=sorted(LIDARS), default="mid70", help="sensor (default mid70)"
     )
-    p.add_argument("--rate", type=float, default=10.0, help="frame rate in Hz (default 10)")
-    p.add_argument("--boxes", type=int, default=None,
+    p.add_argument("--rate", type=positive_float, default=10.0, help="frame rate in Hz (default 10)")
+    p.add_argument("--boxes", type=nonneg_int, default=None,
                    help=f"number of static crates (default {SceneConfig.n_boxes}; 4 with --road)")
     p.add_argument(
-        "--persons", type=int, default=None,
+        "--persons", type=nonneg_int, default=None,
         help=f"number of walking people (default {SceneConfig.n_persons}; 2 with --road)",
     )
     p.add_argument(
@@ -47,9 +49,9 @@ def register(subparsers) -> None:
              "drives in it, objects kept off it); the lines' polylines go to ground_truth.json "
              "'road' (LiDAR frame)",
     )
-    p.add_argument("--lane-width", type=float, default=2.0,
+    p.add_argument("--lane-width", type=positive_float, default=2.0,
                    help="with --road: distance between the two lines, metres (default 2.0)")
-    p.add_argument("--curvature", type=float, default=None,
+    p.add_argument("--curvature", type=finite, default=None,
                    help="with --road: 1/radius in 1/m, + left (default: drawn from the seed "
                         "within +-1/40)")
     p.add_argument(
@@ -63,7 +65,7 @@ def register(subparsers) -> None:
              "fisheye (equidistant)",
     )
     p.add_argument(
-        "--image-delay", type=float, default=0.0,
+        "--image-delay", type=nonneg_float, default=0.0,
         help="seconds from a cloud to its image (the image shows and is stamped with that "
              "later instant; default 0: same instant, equal stamps)",
     )
@@ -74,22 +76,25 @@ def register(subparsers) -> None:
              "room's nav2 map to map/map.yaml + map.pgm; objects are placed in view of the "
              "first waypoint, the crates clear of the path",
     )
-    p.add_argument("--speed", type=float, default=0.5,
+    p.add_argument("--speed", type=positive_float, default=0.5,
                    help="with --path: metres per second along the path (default 0.5)")
     p.add_argument("--heading", choices=("path", "fixed"), default="path",
                    help="with --path: face along the path (default) or keep --yaw")
-    p.add_argument("--yaw", type=float, default=0.0,
+    p.add_argument("--yaw", type=finite, default=0.0,
                    help="with --path --heading fixed: the sensor's yaw in degrees (default 0)")
     p.add_argument("--map", action="store_true", dest="write_map",
                    help="without --path: the sensor stands still; write the room's nav2 map "
                         "(map/) and its fixed pose per cloud (poses.csv) too")
-    p.add_argument("--map-resolution", type=float, default=0.05,
+    p.add_argument("--map-resolution", type=positive_float, default=0.05,
                    help="with --path or --map: metres per map cell (default 0.05)")
     p.add_argument("--no-map-furniture", action="store_true",
                    help="with --path or --map: leave the static crates off the map (walls "
                         "only)")
-    p.add_argument("--out", help="output folder (created; must be empty)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
+    p.add_argument("--out", type=OutDir, help="output folder (created; must be empty)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an output folder that a workbench command wrote (its marker "
+                        f"file {MARKER} lists every file in it); any other folder is left "
+                        "untouched")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run, sim_command=None)
     sub = p.add_subparsers(dest="sim_command", metavar="{calib,tabletop}", required=False)
@@ -106,19 +111,20 @@ def register(subparsers) -> None:
     )
     c.add_argument("--board", required=True,
                    help="chessboard:COLSxROWS (inner corners) or charuco:COLSxROWS:DICT (squares)")
-    c.add_argument("--square", type=float, required=True, help="square side in metres")
-    c.add_argument("--marker", type=float, default=None,
+    c.add_argument("--square", type=positive_float, required=True, help="square side in metres")
+    c.add_argument("--marker", type=positive_float, default=None,
                    help="ArUco marker side in metres (ChArUco)")
-    c.add_argument("--views", type=int, default=15, help="number of board poses (default 15)")
-    c.add_argument("--out", required=True, help="output folder (created; must be empty)")
+    c.add_argument("--views", type=count, default=15, help="number of board poses (default 15)")
+    c.add_argument("--out", type=OutDir, required=True, help="output folder (created; must be empty)")
     c.add_argument("--camera-model", choices=CAMERA_MODELS, default="plumb_bob",
                    help="true camera: the deployed K with a mild plumb_bob (default) or a fisheye")
-    c.add_argument("--seed", type=int, default=0, help="seed of poses and noise (default 0)")
+    c.add_argument("--seed", type=seed, default=0, help="seed of poses and noise (default 0)")
     c.add_argument("--lidar", choices=sorted(LIDARS), default="mid70",
                    help="sensor (default mid70)")
-    c.add_argument("--scan-seconds", type=float, default=0.3,
+    c.add_argument("--scan-seconds", type=positive_float, default=0.3,
                    help="LiDAR integration time per view, seconds (rosette; default 0.3)")
-    c.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
+    c.add_argument("--overwrite", action="store_true",
+                   help="replace an output folder that a workbench command wrote (only)")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.add_argument("--json", action="store_true", help="print a JSON summary")
     c.set_defaults(func=run_calib)
@@ -133,11 +139,12 @@ def register(subparsers) -> None:
             "boxes), pick_list.yaml and dropbox.yaml (see workbench.sim.tabletop)."
         ),
     )
-    t.add_argument("--seed", type=int, default=0, help="seed of poses and noise (default 0)")
+    t.add_argument("--seed", type=seed, default=0, help="seed of poses and noise (default 0)")
     t.add_argument("--pick-list", type=int, default=3, choices=(1, 2, 3),
                    help="the seed's test scene / pick list (default 3: all eight objects)")
-    t.add_argument("--out", required=True, help="output folder (created; must be empty)")
-    t.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
+    t.add_argument("--out", type=OutDir, required=True, help="output folder (created; must be empty)")
+    t.add_argument("--overwrite", action="store_true",
+                   help="replace an output folder that a workbench command wrote (only)")
     t.add_argument("--json", action="store_true", help="print a JSON summary")
     t.set_defaults(func=run_tabletop)
 
@@ -162,6 +169,7 @@ def run(args: argparse.Namespace) -> int:
         scene = make_road_scene(args.seed, lane_width=args.lane_width,
                                 curvature=args.curvature, config=config)
     path = _sensor_path(args, config)
+    check_folder_replaceable(args.out, "sim", overwrite=args.overwrite)
     out = simulate(
         args.out,
         frames=args.frames,
@@ -179,6 +187,7 @@ def run(args: argparse.Namespace) -> int:
         map_furniture=not args.no_map_furniture,
         write_map=args.write_map,
     )
+    write_marker(out, "sim")
     print(summary(Recording.open(out)))
     return 0
 
@@ -221,11 +230,13 @@ def run_calib(args: argparse.Namespace) -> int:
     from ..sim.calib_session import CALIB_TRUTH
 
     board = Board.parse(args.board, square=args.square, marker=args.marker)
+    check_folder_replaceable(args.out, "sim calib", overwrite=args.overwrite)
     out = simulate_calibration_session(
         args.out, board, args.views, args.seed, camera_model=args.camera_model,
         lidar=args.lidar, scan_seconds=args.scan_seconds, progress=not args.quiet,
         overwrite=args.overwrite,
     )
+    write_marker(out, "sim calib")
     truth = json.loads((out / CALIB_TRUTH).read_text())
     pts = [v["board_lidar_points"] for v in truth["views"]]
     if args.json:
@@ -247,8 +258,10 @@ def run_tabletop(args: argparse.Namespace) -> int:
     """Run ``workbench sim tabletop``; print a summary (or JSON); return the exit code."""
     from ..sim.tabletop import make_tabletop_scene, write_tabletop_scene
 
+    check_folder_replaceable(args.out, "sim tabletop", overwrite=args.overwrite)
     scene = make_tabletop_scene(args.seed, pick_list=args.pick_list)
     out = write_tabletop_scene(scene, args.out, overwrite=args.overwrite)
+    write_marker(out, "sim tabletop")
     objects = [{"name": o.name, "center": [round(float(v), 4) for v in o.center],
                 "n_pixels": o.n_pixels} for o in scene.truth.objects]
     if args.json:
@@ -293,7 +306,7 @@ def _path_summary(rec: Recording) -> str:
         return ""
     poses = rec.poses
     xyz = poses.xyz if poses is not None else np.zeros((1, 3))
-    moved = float(np.linalg.norm(xyz[-1] - xyz[0]))
+    moved = float(np.linalg.norm(np.diff(xyz, axis=0), axis=1).sum())  # the path's length
     return (f" The sensor drove {moved:.2f} m along {len(path['waypoints'])} waypoints at "
             f"{path['speed']} m/s; true poses (T_map_lidar) in {rec.root / 'poses.csv'}, the "
             f"room's nav2 map in {rec.map_path}, boxes in the map frame in ground_truth.json "

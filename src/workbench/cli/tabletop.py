@@ -21,6 +21,7 @@ import argparse
 import json
 
 from ..errors import DataMissingError, WorkbenchError
+from .args import InPath, OutFile, count, seed
 
 __all__ = ["register", "run"]
 
@@ -34,23 +35,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "give its pick pose and answer a pick list; or train the SVM on generated views.",
     )
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--cloud", help="XYZRGB .pcd file (frame of the params: default world, z up)")
-    src.add_argument("--train", type=int, metavar="VIEWS",
+    src.add_argument("--cloud", type=InPath, help="XYZRGB .pcd file (frame of the params: default world, z up)")
+    src.add_argument("--train", type=count, metavar="VIEWS",
                      help="train on VIEWS generated views per object and write --model")
-    p.add_argument("--model", required=True, help="model file (.skops): read, or written by "
+    p.add_argument("--model", required=True, type=InPath, help="model file (.skops): read, or written by "
                    "--train")
-    p.add_argument("--pick-list", default=None, help="the seed's pick list YAML "
+    p.add_argument("--pick-list", type=InPath, default=None, help="the seed's pick list YAML "
                    "(object_list: [{name, group}])")
-    p.add_argument("--dropbox", default=None, help="the seed's dropbox YAML "
+    p.add_argument("--dropbox", type=InPath, default=None, help="the seed's dropbox YAML "
                    "(dropbox: [{name, group, position}])")
-    p.add_argument("--test-scene", type=int, default=1, help="test_scene_num of the answer "
+    p.add_argument("--test-scene", type=count, default=1, help="test_scene_num of the answer "
                    "(default 1)")
-    p.add_argument("--out", default=None, help="write the pick-list answer YAML here")
+    p.add_argument("--out", type=OutFile, default=None, help="write the pick-list answer YAML here")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a tabletop parameter (repeatable)")
     p.add_argument("--kernel", choices=["linear", "rbf"], default="linear",
                    help="--train: SVM kernel (default linear)")
-    p.add_argument("--seed", type=int, default=0, help="--train: seed of the views (default 0)")
+    p.add_argument("--seed", type=seed, default=0, help="--train: seed of the views (default 0)")
     p.add_argument("--capture", choices=["table", "random"], default="table",
                    help="--train: views standing on the table at random places and yaws "
                    "(default), or floating at random 3D orientations (the seed's capture)")
@@ -76,9 +77,11 @@ def _params(items: list[str]):
 def _train(args: argparse.Namespace, params) -> dict:
     from tqdm.auto import tqdm
 
+    from ..io.atomic import check_output_file
     from ..recognize import feature_settings, save_model, train_classifier, training_features
     from ..sim.tabletop import OBJECT_NAMES, capture_views
 
+    check_output_file(args.model, overwrite=args.overwrite, flag="--model")  # written here
     if args.train < 5:
         raise WorkbenchError(f"--train {args.train}: expected at least 5 views per object "
                              "(5-fold cross-validation)")
@@ -88,7 +91,7 @@ def _train(args: argparse.Namespace, params) -> dict:
     model, report = train_classifier(X, y, kernel=args.kernel, seed=args.seed,
                                      feature_settings=feature_settings(params))
     save_model(model, args.model)
-    return {"model": args.model, "training": report.to_dict()}
+    return {"model": str(args.model), "training": report.to_dict()}
 
 
 def _recognise(args: argparse.Namespace, params) -> dict:
@@ -116,7 +119,7 @@ def _recognise(args: argparse.Namespace, params) -> dict:
     if items is not None:  # refuse an unknown object before the work
         answer_pick_list([], items, boxes, known=model.classes)
     rec = recognize_objects(read_pcd(args.cloud), model, params)
-    doc = {"cloud": args.cloud, "counts": rec.segmentation.counts,
+    doc = {"cloud": str(args.cloud), "counts": rec.segmentation.counts,
            "plane": [float(v) for v in rec.segmentation.plane],
            "objects": [o.to_dict() for o in rec.objects]}
     if items is not None:
@@ -125,7 +128,7 @@ def _recognise(args: argparse.Namespace, params) -> dict:
         doc["pick_list"] = answer.to_dict() | {"missing": answer.missing}
         if args.out:
             write_pick_answer(args.out, answer)
-            doc["out"] = args.out
+            doc["out"] = str(args.out)
     return doc
 
 

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import WorkbenchError
+from .args import InPath, OutFile, count, finite, nonneg_float, nonneg_int, probability
 
 __all__ = ["DEEPSORT_DEFAULTS", "SORT_DEFAULTS", "make_tracker", "register", "run", "track_table"]
 
@@ -48,34 +49,34 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="track the detections of a MOT txt file (SORT or DeepSORT)",
         description="Run SORT or DeepSORT over a MOT challenge det.txt and write the tracks as MOT txt.",
     )
-    p.add_argument("--det", type=Path, required=True, help="MOT detections (det.txt)")
+    p.add_argument("--det", type=InPath, required=True, help="MOT detections (det.txt)")
     p.add_argument("--tracker", choices=("sort", "deepsort"), default="sort",
                    help="tracker (default sort)")  # fmt: skip
-    p.add_argument("--max-age", type=int, default=None,
+    p.add_argument("--max-age", type=nonneg_int, default=None,
                    help="frames a track may go unmatched (sort 1, deepsort 30)")  # fmt: skip
-    p.add_argument("--min-hits", type=int, default=None, help="sort: matches before a track is output (3)")
-    p.add_argument("--iou-threshold", type=float, default=None, help="sort: minimum match IoU (0.3)")
-    p.add_argument("--n-init", type=int, default=None, help="deepsort: hits to confirm a track (3)")
-    p.add_argument("--max-iou-distance", type=float, default=None,
+    p.add_argument("--min-hits", type=nonneg_int, default=None, help="sort: matches before a track is output (3)")
+    p.add_argument("--iou-threshold", type=probability, default=None, help="sort: minimum match IoU (0.3)")
+    p.add_argument("--n-init", type=count, default=None, help="deepsort: hits to confirm a track (3)")
+    p.add_argument("--max-iou-distance", type=probability, default=None,
                    help="deepsort: largest 1 - IoU of a match (0.9)")  # fmt: skip
-    p.add_argument("--matching-threshold", type=float, default=None,
+    p.add_argument("--matching-threshold", type=nonneg_float, default=None,
                    help="deepsort: largest appearance distance of a match (0.2)")  # fmt: skip
-    p.add_argument("--budget", type=int, default=None,
+    p.add_argument("--budget", type=count, default=None,
                    help="deepsort: appearance samples kept per track (10)")  # fmt: skip
     p.add_argument("--metric", choices=("euclidean", "cosine"), default=None,
                    help="deepsort: appearance distance (euclidean)")  # fmt: skip
-    p.add_argument("--motion-weight", type=float, default=None,
+    p.add_argument("--motion-weight", type=probability, default=None,
                    help="deepsort: the paper's lambda, weight of the Mahalanobis distance in the "
                         "cascade cost (0: deep_sort's, appearance only)")  # fmt: skip
     p.add_argument("--output-box", choices=("state", "detection"), default=None,
                    help="deepsort: box of a matched track: filtered state (default) or detection")  # fmt: skip
-    p.add_argument("--images", type=Path, default=None,
+    p.add_argument("--images", type=InPath, default=None,
                    help="deepsort: folder of the frames NNNNNN.jpg (MOT img1/) for appearance")  # fmt: skip
-    p.add_argument("--encoder", type=Path, default=None,
+    p.add_argument("--encoder", type=InPath, default=None,
                    help="deepsort: ONNX re-identification model (default: HSV colour histograms)")  # fmt: skip
-    p.add_argument("--min-score", type=float, default=None,
+    p.add_argument("--min-score", type=finite, default=None,
                    help="drop detections with conf below this (default: keep all)")
-    p.add_argument("--out", type=Path, required=True, help="MOT results file to write")
+    p.add_argument("--out", type=OutFile, required=True, help="MOT results file to write")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
 
@@ -109,8 +110,9 @@ def make_tracker(tracker: str = "sort", encoder=None, **options):
         if encoder is not None:
             raise WorkbenchError("--images / --encoder: appearance is used by --tracker deepsort only")
         return Sort(**opts)
-    if opts["n_init"] < 0:
-        raise WorkbenchError(f"--n-init must be >= 0, got {opts['n_init']}")
+    if opts["n_init"] < 1:
+        raise WorkbenchError(f"--n-init must be >= 1 (hits to confirm a track), got "
+                             f"{opts['n_init']}")
     if not 0.0 <= opts["max_iou_distance"] <= 1.0:
         raise WorkbenchError(f"--max-iou-distance must be in [0, 1], got {opts['max_iou_distance']}")
     if not opts["matching_threshold"] >= 0.0:
@@ -178,6 +180,10 @@ def track_table(table, *, tracker: str = "sort", images: Path | None = None, enc
             t0 = time.perf_counter()
             out.append(trk.update(dets[bounds[k]:bounds[k + 1]], image=img))
             ms += (time.perf_counter() - t0) * 1e3
+        if n_frames and missing == n_frames:
+            raise WorkbenchError(f"{images}: holds none of the frames 000001.jpg .. "
+                                 f"{n_frames:06d}.jpg of the detections; expected a MOT img1/ "
+                                 f"folder (appearance would never be used)")
     frames = np.concatenate([np.full(len(o), k + 1) for k, o in enumerate(out)] or [np.zeros(0)])
     rows = np.concatenate(out) if out else np.zeros((0, 8))
     res = MotTable(frames=frames.astype(np.int64), ids=rows[:, tid].astype(np.int64),

@@ -25,6 +25,7 @@ import csv
 import io
 import json
 import os
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +33,7 @@ import yaml
 
 from ..errors import WorkbenchError
 from ..geometry import check_transform, invert_transform, make_transform, rpy_to_matrix
-from .atomic import atomic_write_text
+from .atomic import FileSet, atomic_write_text, check_output_file
 
 __all__ = [
     "R_OPT_BODY",
@@ -139,15 +140,21 @@ def T_cam_lidar_from_urdf_joint(text: str) -> np.ndarray:
     return make_transform(R_OPT_BODY) @ invert_transform(T_lidar_body)
 
 
-def write_extrinsics_yaml(path: str | os.PathLike, result, parent: str = "lidar",
-                          child: str = "camera_link") -> Path:
-    """Write a calibration (an ExtrinsicsResult) as YAML, atomically."""
+def extrinsics_yaml_text(result, parent: str = "lidar", child: str = "camera_link") -> str:
+    """The YAML text of a calibration (an ExtrinsicsResult), as :func:`write_extrinsics_yaml`
+    writes it."""
     d = result.to_dict()
     d["static_transform"] = static_transform_line(result.T_cam_lidar, parent, child)
     d["parent_frame"] = parent
     d["child_frame"] = child
     doc = {"format": "workbench.extrinsics/1", **d}
-    return atomic_write_text(path, yaml.safe_dump(doc, sort_keys=False))
+    return yaml.safe_dump(doc, sort_keys=False)
+
+
+def write_extrinsics_yaml(path: str | os.PathLike, result, parent: str = "lidar",
+                          child: str = "camera_link") -> Path:
+    """Write a calibration (an ExtrinsicsResult) as YAML, atomically."""
+    return atomic_write_text(path, extrinsics_yaml_text(result, parent, child))
 
 
 def read_extrinsics_yaml(path: str | os.PathLike) -> dict:
@@ -168,17 +175,26 @@ def read_extrinsics_yaml(path: str | os.PathLike) -> dict:
 
 def export_extrinsics(result, folder: str | os.PathLike = "calibration", *,
                       name: str = "lidar_camera", parent: str = "lidar",
-                      child: str = "camera_link") -> dict[str, Path]:
-    """Write ``NAME.yaml``, ``NAME_static_transform.txt`` and ``NAME_joint.urdf`` into a folder."""
+                      child: str = "camera_link", overwrite: bool = True,
+                      inputs: Iterable[tuple[str, str | os.PathLike]] = ()) -> dict[str, Path]:
+    """Write ``NAME.yaml``, ``NAME_static_transform.txt`` and ``NAME_joint.urdf`` into a folder.
+
+    All three or none: every file is checked first (not one of ``inputs``; an existing one
+    only with ``overwrite``), then all are written (:class:`~workbench.io.atomic.FileSet`).
+    """
     out = Path(folder)
+    files = {"yaml": (out / f"{name}.yaml", extrinsics_yaml_text(result, parent, child)),
+             "static_transform": (out / f"{name}_static_transform.txt",
+                                  static_transform_line(result.T_cam_lidar, parent, child) + "\n"),
+             "urdf": (out / f"{name}_joint.urdf", urdf_joint(result.T_cam_lidar, parent, child))}
+    inputs = list(inputs)
+    for path, _ in files.values():
+        check_output_file(path, overwrite=overwrite, inputs=inputs, flag="--out")
     out.mkdir(parents=True, exist_ok=True)
-    paths = {"yaml": write_extrinsics_yaml(out / f"{name}.yaml", result, parent, child),
-             "static_transform": atomic_write_text(
-                 out / f"{name}_static_transform.txt",
-                 static_transform_line(result.T_cam_lidar, parent, child) + "\n"),
-             "urdf": atomic_write_text(out / f"{name}_joint.urdf",
-                                       urdf_joint(result.T_cam_lidar, parent, child))}
-    return paths
+    with FileSet() as fs:
+        for path, text in files.values():
+            fs.add(path, text)
+    return {k: path for k, (path, _) in files.items()}
 
 
 def read_correspondences(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
