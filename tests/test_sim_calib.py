@@ -275,6 +275,5 @@ def test_cli_sim_calib(tmp_path, capsys):
     capsys.readouterr()
     assert main(["sim", "--frames", "1", "--quiet"]) == 2
     assert "--out" in capsys.readouterr().err
-    with pytest.raises(SystemExit) as exc:  # argparse: a missing required option
-        main(["sim", "calib", "--board", "chessboard:9x6", "--out", str(bad)])
-    assert exc.value.code == 2
+    # argparse: a missing required option
+    assert main(["sim", "calib", "--board", "chessboard:9x6", "--out", str(bad)]) == 2
