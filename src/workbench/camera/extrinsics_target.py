@@ -16,24 +16,40 @@ The plane terms fix the rotation and the translation along the normals; the edge
 translation within the plane when the normals alone do not. The board poses must not all be
 parallel.
 
-The board's LiDAR points: RANSAC planes, each re-taken at the scan's own noise (a 2 cm range
-noise against a 3 cm RANSAC threshold otherwise keeps a thin slanted slab of the board), split
-into connected parts, the part of the board's size. Up to 5000 points per pose enter the solve
-(with 400 the MID-70's noise left 0.3 degrees about the viewing axis). The uncertainty is the
-Gauss-Newton covariance plus a jackknife over poses.
+The board's LiDAR points (:func:`board_candidates_in_cloud`): RANSAC planes (up to 12: in a
+room the walls, floor and ceiling can all hold more points than a small board), each re-taken
+at the scan's own noise (a 2 cm range noise against a 3 cm RANSAC threshold otherwise keeps a
+thin slanted slab of the board), split into connected parts; a part is a candidate when the
+minimum-area rectangle of its points, moved along their rays onto its plane (which removes
+the range noise that widens a tilted board by 10-15 cm), has the board's two sides within
+20 %. A fragment of a wall or of the floor can have the board's size too (a 0.72 x 0.54 m
+board matched a 0.64 x 0.54 m piece of ceiling better than its own noisy outline, which made
+the 9x6 / 0.06 m sessions end 28-64 degrees off): the candidate of each view is the one whose
+normal and centre agree with the camera's board pose through one rigid ``T_cam_lidar`` over
+all views (:func:`_pick_consistent`, a consensus over triples of views); a view where none
+agrees is skipped with the reason. Up to 5000 points per pose enter the solve (with 400 the
+MID-70's noise left 0.3 degrees about the viewing axis); the outline points are the hull of
+the ray-projected points, less those well inside the board after a first solve (where the
+LiDAR's field of view cuts the board). The uncertainty is the Gauss-Newton covariance plus a
+jackknife over poses.
 
-Measured on a generated calibration session (``workbench sim calib``, chessboard 7x5 of 0.1 m
-squares, 5 poses, MID-70 with 2 cm range noise): 0.14 degrees and 0.2 cm from the truth.
+Measured on generated calibration sessions (``workbench sim calib``, MID-70 with 2 cm range
+noise; ``tests/test_extrinsics_target_sessions.py``): chessboards 9x6 and 7x5 of 0.06 and
+0.1 m squares, 5 and 15 views, nine seeds: 0.04-0.23 degrees and 0.06-0.24 cm from the truth
+(the README's 9x6 / 0.06 m / 15 views: 0.04 degrees, 0.06 cm).
 """
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial import ConvexHull, QhullError
+from tqdm.auto import tqdm
 
 from ..geometry import check_transform, invert_transform
 from ..lidar.cluster import euclidean_clusters
@@ -119,24 +135,79 @@ def _widen_plane_inliers(pts: np.ndarray, inl: np.ndarray, distance: float,
     return inl
 
 
-def board_points_in_cloud(points: np.ndarray, board_size: tuple[float, float], *,
-                          distance: float = 0.03, max_planes: int = 6,
-                          region: tuple[np.ndarray, np.ndarray] | None = None,
-                          size_tolerance: float = 0.25, seed: int = 0) -> np.ndarray | None:
-    """Indices of the board's points in a LiDAR scan, or None when no plane fits the board.
+def _ray_projected(q: np.ndarray, normal: np.ndarray, d: float) -> np.ndarray:
+    """Points moved along their rays from the sensor origin onto the plane ``n^T p = d``.
 
-    Planes are taken one after another by RANSAC; each plane's inliers are split into
-    connected parts (``2 * distance`` apart... at most 0.15 m) and a part is the board when its
-    extent along its two principal in-plane axes is within ``size_tolerance`` (relative) of the
-    board's ``(width, height)`` (either way round) and not larger.
+    A LiDAR's range noise is along the ray: projecting each point back onto the fitted plane
+    along its own ray removes it, where an orthogonal projection leaves its in-plane part
+    (``sigma sin(incidence)``, which widens a tilted board by several centimetres). Points
+    whose ray grazes the plane keep the orthogonal projection.
+    """
+    den = q @ normal
+    ok = np.abs(den) > 1e-3 * np.linalg.norm(q, axis=1)
+    s = np.where(ok, d / np.where(ok, den, 1.0), 1.0)
+    out = q * s[:, None]
+    ortho = q - np.outer(q @ normal - d, normal)
+    return np.where(ok[:, None] & (s > 0.5)[:, None] & (s < 2.0)[:, None], out, ortho)
+
+
+@dataclass(frozen=True, eq=False)
+class BoardCandidate:
+    """A plane segment of a LiDAR scan with the board's size.
+
+    Attributes
+    ----------
+    indices : (M,) int64
+        Indices of its points in the scan.
+    normal : (3,) ndarray
+        Unit normal of the fitted plane, towards the sensor.
+    centre : (3,) ndarray
+        Centre of the fitted rectangle (minimum-area rectangle of the points moved along
+        their rays onto the plane), LiDAR frame.
+    size : (float, float)
+        Sides of that rectangle, larger first (m).
+    on_plane : (M, 3) ndarray
+        The points moved along their rays onto the plane.
+    mismatch : float
+        ``|big / board_big - 1| + |small / board_small - 1|``.
+    """
+
+    indices: np.ndarray
+    normal: np.ndarray
+    centre: np.ndarray
+    size: tuple[float, float]
+    on_plane: np.ndarray
+    mismatch: float
+
+
+def board_candidates_in_cloud(points: np.ndarray, board_size: tuple[float, float], *,
+                              distance: float = 0.03, max_planes: int = 12,
+                              region: tuple[np.ndarray, np.ndarray] | None = None,
+                              size_tolerance: float = 0.2, seed: int = 0
+                              ) -> list[BoardCandidate]:
+    """Plane segments of a LiDAR scan (sensor at the origin) whose outline has the board's size.
+
+    Planes are taken one after another by RANSAC (up to ``max_planes``: a room's walls,
+    floor and ceiling come first when the board has fewer points than each), each re-taken
+    at the scan's own noise and split into connected parts. A part is a candidate when the
+    minimum-area rectangle of its points, moved along their rays onto its plane
+    (:func:`_ray_projected`), has both sides within ``size_tolerance`` (relative) of the
+    board's. A fragment of a wall or of the floor can pass this test; the caller picks
+    among the candidates by their agreement with the camera's board poses.
 
     Parameters
     ----------
     points : (N, 3) ndarray
+        The scan in the sensor's frame (the origin is where the rays start).
     board_size : (float, float)
         Outer size of the physical board (pattern plus margin), metres.
     region : ((3,), (3,)) ndarray, optional
         Box ``(min, max)`` in the LiDAR frame the board is in (default: everywhere).
+
+    Returns
+    -------
+    list of BoardCandidate
+        Best match of the sizes first.
     """
     pts = np.asarray(points, dtype=np.float64)
     idx = np.flatnonzero(np.isfinite(pts).all(axis=1))
@@ -144,8 +215,7 @@ def board_points_in_cloud(points: np.ndarray, board_size: tuple[float, float], *
         lo, hi = (np.asarray(v, dtype=np.float64) for v in region)
         idx = idx[np.all((pts[idx] >= lo) & (pts[idx] <= hi), axis=1)]
     big, small = max(board_size), min(board_size)
-    diag = float(np.hypot(big, small))
-    best = None
+    out: list[BoardCandidate] = []
     for _ in range(max_planes):
         if len(idx) < 20:
             break
@@ -156,19 +226,126 @@ def board_points_in_cloud(points: np.ndarray, board_size: tuple[float, float], *
         cand = idx[inl]
         parts = euclidean_clusters(pts[cand], min(0.15, max(4 * distance, 0.05)), min_size=10)
         for part in parts:
-            q = pts[cand[part]]
-            c = q - q.mean(axis=0)
-            _, s, vt = np.linalg.svd(c, full_matrices=False)
-            ext = np.ptp(c @ vt[:2].T, axis=0)
-            e_big, e_small = max(ext), min(ext)
-            span = float(np.hypot(*ext))
-            if span > diag * (1 + size_tolerance) or e_big < big * (1 - size_tolerance) * 0.5:
+            sel = cand[part]
+            q = pts[sel]
+            c = q.mean(axis=0)
+            n = np.linalg.svd(q - c, full_matrices=False)[2][2]
+            if n @ c > 0:
+                n = -n  # face the sensor
+            on = _ray_projected(q, n, float(n @ c))
+            F = _plane_frame(n)
+            (cx, cy), (w, h), _ = cv2.minAreaRect(((on - c) @ F).astype(np.float32))
+            e_big, e_small = max(w, h), min(w, h)
+            if not (abs(e_big / big - 1) <= size_tolerance
+                    and abs(e_small / small - 1) <= size_tolerance):
                 continue
-            score = abs(e_big - big) + abs(e_small - small)
-            if e_big <= big * (1 + size_tolerance) and (best is None or score < best[0]):
-                best = (score, cand[part])
+            centre = c + F @ np.array([cx, cy])
+            centre = centre - n * (n @ centre - n @ c)
+            out.append(BoardCandidate(
+                indices=np.sort(sel), normal=n, centre=centre, size=(float(e_big),
+                                                                     float(e_small)),
+                on_plane=on[np.argsort(sel)],
+                mismatch=float(abs(e_big / big - 1) + abs(e_small / small - 1))))
         idx = idx[~inl]
-    return None if best is None else np.sort(best[1])
+    return sorted(out, key=lambda b: b.mismatch)
+
+
+def board_points_in_cloud(points: np.ndarray, board_size: tuple[float, float], *,
+                          distance: float = 0.03, max_planes: int = 12,
+                          region: tuple[np.ndarray, np.ndarray] | None = None,
+                          size_tolerance: float = 0.2, seed: int = 0) -> np.ndarray | None:
+    """Indices of the best-sized board candidate's points in a LiDAR scan, or None.
+
+    The first of :func:`board_candidates_in_cloud` (same parameters). On its own a scan
+    cannot tell the board from a fragment of a wall of the same size;
+    :func:`calibrate_extrinsics_target` picks among all candidates by their agreement with
+    the camera's board poses.
+    """
+    got = board_candidates_in_cloud(points, board_size, distance=distance,
+                                    max_planes=max_planes, region=region,
+                                    size_tolerance=size_tolerance, seed=seed)
+    return got[0].indices if got else None
+
+
+def _kabsch(a: np.ndarray, b: np.ndarray, na: np.ndarray, nb: np.ndarray) -> tuple[np.ndarray,
+                                                                                   np.ndarray]:
+    """``(R, t)`` best taking points ``a`` onto ``b`` and unit normals ``na`` onto ``nb``."""
+    ma, mb = a.mean(axis=0), b.mean(axis=0)
+    H = (a - ma).T @ (b - mb) + na.T @ nb
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    return R, mb - R @ ma
+
+
+def _pick_consistent(cands: list[list[BoardCandidate]], n_cam: np.ndarray, c_cam: np.ndarray,
+                     *, max_angle_deg: float, max_centre_m: float, max_hypotheses: int = 3000,
+                     seed: int = 0) -> tuple[list[int | None], list[tuple[float, float] | None]]:
+    """The candidate of each view that agrees with one rigid ``T_cam_lidar`` over the views.
+
+    A board's normal and centre seen by the LiDAR, taken to the camera by the true
+    ``T_cam_lidar``, are the camera's (PnP) normal and centre; a fragment of a wall or of the
+    floor with the board's size is not. Hypotheses: the rigid fit (:func:`_kabsch`) of the
+    centres and normals of three views' candidates, every choice over every triple (random
+    ones beyond ``max_hypotheses``); the one that most views agree with (normal within
+    ``max_angle_deg``, centre within ``max_centre_m``) wins, is refitted on them, and picks
+    each view's candidate.
+
+    Returns
+    -------
+    chosen : list of int or None
+        Per view the index into its candidates (None: none agrees).
+    misfit : list of (float, float) or None
+        Per view the normal angle (degrees) and centre distance (m) of its closest
+        candidate under the winning hypothesis (None: no candidates or no hypothesis).
+    """
+    views = [v for v, c in enumerate(cands) if c]
+    nv = len(cands)
+    if len(views) < 3:
+        return [0 if c else None for c in cands], [None] * nv
+    cos_max = np.cos(np.radians(max_angle_deg))
+    rng = np.random.default_rng(seed)
+    hyps = [(tri, combo) for tri in itertools.combinations(views, 3)
+            for combo in itertools.product(*(range(len(cands[v])) for v in tri))]
+    if len(hyps) > max_hypotheses:
+        hyps = [hyps[i] for i in np.sort(rng.choice(len(hyps), max_hypotheses, replace=False))]
+
+    def evaluate(R, t):
+        best = [None] * nv
+        for v in views:
+            errs = []
+            for j, b in enumerate(cands[v]):
+                ang = float(np.degrees(np.arccos(np.clip((R @ b.normal) @ n_cam[v], -1, 1))))
+                dist = float(np.linalg.norm(R @ b.centre + t - c_cam[v]))
+                errs.append((ang / max_angle_deg + dist / max_centre_m, j, ang, dist))
+            best[v] = min(errs)
+        ok = [v for v in views if best[v][2] <= max_angle_deg and best[v][3] <= max_centre_m]
+        return ok, best
+
+    top = None
+    for tri, combo in hyps:
+        b3 = [cands[v][j] for v, j in zip(tri, combo, strict=True)]
+        R, t = _kabsch(np.array([b.centre for b in b3]), c_cam[list(tri)],
+                       np.array([b.normal for b in b3]), n_cam[list(tri)])
+        if any((R @ b.normal) @ n_cam[v] < cos_max for b, v in zip(b3, tri, strict=True)):
+            continue
+        ok, best = evaluate(R, t)
+        key = (len(ok), -sum(best[v][0] for v in ok))
+        if top is None or key > top[0]:
+            top = (key, ok, best)
+    if top is None:
+        return [None] * nv, [None] * nv
+    ok, best = top[1], top[2]
+    if len(ok) >= 3:  # refit on every view that agrees, and take the views again
+        b_ok = [cands[v][best[v][1]] for v in ok]
+        R, t = _kabsch(np.array([b.centre for b in b_ok]), c_cam[ok],
+                       np.array([b.normal for b in b_ok]), n_cam[ok])
+        ok2, best2 = evaluate(R, t)
+        if len(ok2) >= len(ok):
+            ok, best = ok2, best2
+    chosen = [best[v][1] if v in ok else None for v in range(nv)]
+    misfit = [None if best[v] is None else (best[v][2], best[v][3]) for v in range(nv)]
+    return chosen, misfit
 
 
 def _signed_rect_distance(xy: np.ndarray, x0, y0, x1, y1) -> np.ndarray:
@@ -190,7 +367,10 @@ def calibrate_extrinsics_target(views: Sequence[tuple[np.ndarray, Cloud | np.nda
                                 min_normal_spread_deg: float = 5.0,
                                 poor_rot_deg: float = POOR_ROT_DEG,
                                 poor_trans_m: float = POOR_TRANS_M,
-                                max_points_per_pose: int = 5000) -> ExtrinsicsResult:
+                                max_points_per_pose: int = 5000, size_tolerance: float = 0.2,
+                                max_candidates: int = 4, max_angle_deg: float = 5.0,
+                                outline_trim_m: float = 0.03,
+                                progress: bool = False) -> ExtrinsicsResult:
     """``T_cam_lidar`` from a planar board seen by the camera and the LiDAR in several poses.
 
     Parameters
@@ -232,8 +412,12 @@ def calibrate_extrinsics_target(views: Sequence[tuple[np.ndarray, Cloud | np.nda
     x0, y0, x1, y1 = board.extent()
     x0, y0, x1, y1 = x0 - m, y0 - m, x1 + m, y1 + m
     size = (x1 - x0, y1 - y0)
-    poses, skipped, pnp_px = [], {}, {}
-    for k, (name, (image, cloud)) in enumerate(zip(names, views, strict=False)):
+    skipped, pnp_px = {}, {}
+    seen = []  # (name, T_cam_board, candidates, cloud points) of the views with a board
+    centre_b = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
+    for k, (name, (image, cloud)) in enumerate(tqdm(
+            list(zip(names, views, strict=False)), desc="target views", unit="view",
+            disable=not progress, leave=False)):
         T_cb = None if T_cam_boards is None else T_cam_boards[k]
         if T_cb is None:
             got = board_pose_from_image(image, board, camera)
@@ -244,29 +428,47 @@ def calibrate_extrinsics_target(views: Sequence[tuple[np.ndarray, Cloud | np.nda
         else:
             T_cb = check_transform(T_cb, f"T_cam_boards[{k}]")
         pts = cloud.points if isinstance(cloud, Cloud) else np.asarray(cloud, dtype=np.float64)
-        sel = board_points_in_cloud(pts, size, distance=plane_distance, region=region)
-        if sel is None or len(sel) < 10:
-            skipped[name] = f"no plane of the board's size ({size[0]:.3f} x {size[1]:.3f} m) in " \
-                            f"the cloud"
+        found = board_candidates_in_cloud(pts, size, distance=plane_distance, region=region,
+                                          size_tolerance=size_tolerance)
+        if not found:
+            skipped[name] = (f"no plane of the board's size ({size[0]:.3f} x {size[1]:.3f} m, "
+                             f"+-{size_tolerance:.0%}) in the cloud")
             continue
-        q = np.asarray(pts, dtype=np.float64)[sel]
-        c = q - q.mean(axis=0)
-        normal_l = np.linalg.svd(c, full_matrices=False)[2][2]
-        if normal_l @ q.mean(axis=0) > 0:
-            normal_l = -normal_l  # face the LiDAR
+        seen.append((name, T_cb, found[:max_candidates], pts))
+    # the board among each view's candidates: the one that agrees with the others through
+    # one rigid T_cam_lidar (a wall or floor fragment of the board's size does not)
+    n_cam = []
+    for _, T_cb, _, _ in seen:
+        n_c = T_cb[:3, 2].copy()
+        n_cam.append(-n_c if n_c @ T_cb[:3, 3] > 0 else n_c)  # face the camera
+    n_cam = np.array(n_cam).reshape(-1, 3)
+    c_cam = np.array([T_cb[:3, :3] @ centre_b + T_cb[:3, 3] for _, T_cb, _, _ in seen]
+                     ).reshape(-1, 3)
+    chosen, misfit = _pick_consistent([c for _, _, c, _ in seen], n_cam, c_cam,
+                                      max_angle_deg=max_angle_deg,
+                                      max_centre_m=max(0.1, 0.2 * float(np.hypot(*size))))
+    poses = []
+    for k, ((name, T_cb, found, pts), j) in enumerate(zip(seen, chosen, strict=True)):
+        if j is None:
+            why = "" if misfit[k] is None else (
+                f"; the closest is off by {misfit[k][0]:.1f} degrees and {misfit[k][1]:.2f} m")
+            skipped[name] = (f"none of the {len(found)} plane(s) of the board's size in the "
+                             f"cloud agrees with the board poses of the other views{why}")
+            continue
+        b = found[j]
+        q = np.asarray(pts, dtype=np.float64)[b.indices]
+        c = b.on_plane - b.on_plane.mean(axis=0)
         try:
-            hull = ConvexHull(c @ _plane_frame(normal_l)).vertices
+            hull = ConvexHull(c @ _plane_frame(b.normal)).vertices
         except QhullError:
             hull = np.arange(len(q))
-        n_c = T_cb[:3, 2].copy()
-        if n_c @ T_cb[:3, 3] > 0:
-            n_c = -n_c  # face the camera
         rng = np.random.default_rng(k)
         sub = q if len(q) <= max_points_per_pose else q[rng.choice(len(q), max_points_per_pose,
                                                                    replace=False)]
-        poses.append({"name": name, "T_cam_board": T_cb, "n_cam": n_c,
-                      "d_cam": float(n_c @ T_cb[:3, 3]), "n_lidar": normal_l, "q": sub,
-                      "hull": q[hull], "centroid": q.mean(axis=0)})
+        poses.append({"name": name, "T_cam_board": T_cb, "n_cam": n_cam[k],
+                      "d_cam": float(n_cam[k] @ T_cb[:3, 3]), "n_lidar": b.normal, "q": sub,
+                      "hull": b.on_plane[hull], "centroid": b.centre, "size": b.size,
+                      "indices": b.indices})
     used = [p["name"] for p in poses]
     if len(poses) < min_poses:
         why = "; ".join(f"{k}: {v}" for k, v in skipped.items())
@@ -282,14 +484,10 @@ def calibrate_extrinsics_target(views: Sequence[tuple[np.ndarray, Cloud | np.nda
             f"{spread:.2f} degrees of each other (parallel planes leave the rotation about the "
             f"normal and the in-plane translation free); tilt the board between poses by at "
             f"least {min_normal_spread_deg:g} degrees")
-    # initial rotation: align the normals (Kabsch), translation: board centres
-    H = Nl.T @ Nc
-    U, _, Vt = np.linalg.svd(H)
-    D = np.diag([1, 1, np.sign(np.linalg.det(Vt.T @ U.T))])
-    R0 = Vt.T @ D @ U.T
-    centre_b = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
-    t0 = np.mean([p["T_cam_board"][:3, :3] @ centre_b + p["T_cam_board"][:3, 3]
-                  - R0 @ p["centroid"] for p in poses], axis=0)
+    # start: the rigid fit of the LiDAR board centres and normals onto the camera's
+    R0, t0 = _kabsch(np.array([p["centroid"] for p in poses]),
+                     np.array([p["T_cam_board"][:3, :3] @ centre_b + p["T_cam_board"][:3, 3]
+                               for p in poses]), Nl, Nc)
     T0 = np.eye(4)
     T0[:3, :3] = R0
     T0[:3, 3] = t0
@@ -311,6 +509,12 @@ def calibrate_extrinsics_target(views: Sequence[tuple[np.ndarray, Cloud | np.nda
     sol = least_squares(resid, np.zeros(6), args=(T0, everything), method="trf", loss="soft_l1",
                         f_scale=0.05, x_scale=np.array([0.01] * 3 + [0.05] * 3))
     T1 = perturb_transform(T0, sol.x)
+    # hull points well inside the board outline are where the LiDAR's view of the board ends
+    # (its field of view, an occluder), not the board's edge: drop them
+    for p, Tbc in zip(poses, T_board_cams, strict=True):
+        hb = (p["hull"] @ T1[:3, :3].T + T1[:3, 3]) @ Tbc[:3, :3].T + Tbc[:3, 3]
+        keep = _signed_rect_distance(hb[:, :2], x0, y0, x1, y1) > -outline_trim_m
+        p["hull"] = p["hull"][keep]
     sol = least_squares(resid, np.zeros(6), args=(T1, everything), method="lm")
     T = perturb_transform(T1, sol.x)
     r = resid(np.zeros(6), T, everything)
