@@ -82,10 +82,32 @@ def test_set_one_namespace_and_in_place(ref_path, tmp_path, capsys):
     path = tmp_path / "p.yaml"
     path.write_bytes(ref_path.read_bytes())
     assert main(["params", "set", str(path), "clustering_node.OBB=false", "--namespace",
-                 "odin_1", "--out", str(path)]) == 0
+                 "odin_1", "--in-place"]) == 0
     pf = ParamsFile.load(path)
     assert pf.node_params("clustering_node", "loki_1").OBB is True
     assert pf.node_params("clustering_node", "odin_1").OBB is False
+    backups = sorted(tmp_path.glob("p.yaml.*.bak"))  # the replaced file is kept
+    assert len(backups) == 1 and backups[0].read_bytes() == ref_path.read_bytes()
+    assert "backup" in capsys.readouterr().err
+
+
+def test_set_refuses_out_onto_its_input_and_follows_symlinks(ref_path, tmp_path, capsys):
+    path = tmp_path / "p.yaml"
+    path.write_bytes(ref_path.read_bytes())
+    assert main(["params", "set", str(path), "clustering_node.step=10", "--out", str(path)]) == 2
+    assert "is the input" in capsys.readouterr().err
+    assert path.read_bytes() == ref_path.read_bytes()
+    # colcon --symlink-install: the installed file is a link to the source file
+    src = tmp_path / "src" / "params.yaml"
+    src.parent.mkdir()
+    src.write_bytes(ref_path.read_bytes())
+    link = tmp_path / "install_params.yaml"
+    link.symlink_to(src)
+    assert main(["params", "set", str(link), "clustering_node.step=10", "--namespace",
+                 "loki_1", "--in-place"]) == 0
+    assert link.is_symlink()
+    assert ParamsFile.load(src).node_params("clustering_node", "loki_1").step == 10
+    assert [p.name for p in src.parent.glob("params.yaml.*.bak")]  # backup beside the target
 
 
 def test_set_same_value_is_byte_identical(ref_path, tmp_path):
@@ -121,9 +143,9 @@ def test_set_error_writes_nothing(ref_path, tmp_path, capsys, assignment, messag
     out = tmp_path / "out.yaml"
     out.write_bytes(b"pre-existing\n")
     rc = main(["params", "set", str(ref_path), "clustering_node.step=10", assignment,
-               "--namespace", "loki_1", "--out", str(out)])
-    assert rc == 1
-    assert message in capsys.readouterr().err.splitlines()
+               "--namespace", "loki_1", "--out", str(out), "--overwrite"])
+    assert rc == 2
+    assert any(line.endswith(message) for line in capsys.readouterr().err.splitlines())
     assert out.read_bytes() == b"pre-existing\n"
     assert [p.name for p in tmp_path.iterdir()] == ["out.yaml"]
 

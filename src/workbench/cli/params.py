@@ -14,6 +14,7 @@ from pathlib import Path
 
 from ..errors import ParamsError
 from ..params.rosyaml import ParamsFile, Problem, parse_ros_value, read_params_bytes, show_value
+from .args import InPath, OutFile
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -28,7 +29,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c = actions.add_parser("check", help="validate the tuned nodes against their schemas",
                            description="Exit 0 when valid (warnings are printed), 1 with "
                            "the problems, 2 when the file cannot be read.")
-    c.add_argument("file", type=Path)
+    c.add_argument("file", type=InPath)
     c.add_argument("--json", action="store_true",
                    help="print a JSON list of {path, message, severity, line}")
     c.set_defaults(func=run_check)
@@ -36,19 +37,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     s = actions.add_parser(
         "set", help="set values (only those value spans change)",
         description="Set NODE.KEY=VALUE (VALUE as a YAML scalar or flow list, typed by ROS 2 "
-        "rules) in every namespace that has the node, or only --namespace. On any error "
-        "nothing is written.")
-    s.add_argument("file", type=Path)
+        "rules) in every namespace that has the node, or only --namespace, and write the "
+        "result to --out (a new file; an existing one with --overwrite) or back into FILE "
+        "with --in-place. A file replaced keeps a timestamped backup (FILE.YYYYmmdd-HHMMSS"
+        ".bak); a symlink (colcon --symlink-install) is followed, so the file it points to "
+        "is updated. On any error nothing is written.")
+    s.add_argument("file", type=InPath)
     s.add_argument("assignments", nargs="+", metavar="NODE.KEY=VALUE")
     s.add_argument("--namespace", default=None, help="only this namespace (e.g. loki_1)")
-    s.add_argument("--out", type=Path, required=True, help="output file (may be FILE)")
+    where = s.add_mutually_exclusive_group(required=True)
+    where.add_argument("--out", type=OutFile, help="output file (not FILE: see --in-place)")
+    where.add_argument("--in-place", action="store_true",
+                       help="write the result back into FILE (a backup of FILE is kept)")
     s.set_defaults(func=run_set)
 
     d = actions.add_parser("diff", help="changed/added/removed parameters of B against A",
                            description="Print 'ns.node.key: old -> new'; exit 0 when the "
                            "parameters are identical, 1 when they differ.")
-    d.add_argument("a", type=Path)
-    d.add_argument("b", type=Path)
+    d.add_argument("a", type=InPath)
+    d.add_argument("b", type=InPath)
     d.set_defaults(func=run_diff)
 
 
@@ -96,7 +103,10 @@ def _parse_assignment(text: str) -> tuple[str, str, object]:
 
 
 def run_set(args: argparse.Namespace) -> int:
-    """``params set FILE NODE.KEY=VALUE... [--namespace NS] --out OUT``."""
+    """``params set FILE NODE.KEY=VALUE... [--namespace NS] (--out OUT | --in-place)``."""
+    from ..io.atomic import FileSet
+
+    out = args.file if args.in_place else args.out
     pf = ParamsFile.load(args.file)
     items, errors = [], []
     for text in args.assignments:
@@ -109,11 +119,11 @@ def run_set(args: argparse.Namespace) -> int:
             new = pf.set_many(items, args.namespace)
         except ParamsError as exc:
             errors.extend(exc.problems)
-    if errors:
+    if errors:  # bad values are bad input: exit 2, nothing written
         for msg in errors:
-            print(f"error: {msg}", file=sys.stderr)
-        print(f"nothing written to {args.out}", file=sys.stderr)
-        return 1
+            print(f"workbench params: error: {msg}", file=sys.stderr)
+        print(f"nothing written to {out}", file=sys.stderr)
+        return 2
     touched = {f"{ns}.{node}.{key}" if ns else f"{node}.{key}"
                for node, key, _ in items
                for ns in ([args.namespace] if args.namespace is not None
@@ -121,7 +131,10 @@ def run_set(args: argparse.Namespace) -> int:
     for p in new.check():
         if p.severity == "warning" and p.path in touched:
             print(f"warning: {p}", file=sys.stderr)
-    new.save(args.out)
+    with FileSet() as fs:
+        fs.add(out, new.text, backup=True)
+    for kept in fs.backups:
+        print(f"backup of the replaced file: {kept}", file=sys.stderr)
     return 0
 
 
