@@ -307,7 +307,7 @@ def test_cli_set_a_nested_key(ref_path, tmp_path, capsys):
     assert added == ["        threshold: 0.35",
                      '      processed_classes: "all" # put "all" for all classes']
     assert main(["params", "set", str(ref_path), "detector_node.detection.threshold=1.5",
-                 "--out", str(tmp_path / "bad.yaml")]) == 1
+                 "--out", str(tmp_path / "bad.yaml")]) == 2  # bad input: exit 2
     assert "loki_1.detector_node.detection.threshold: out of range" in capsys.readouterr().err
     assert not (tmp_path / "bad.yaml").exists()
 

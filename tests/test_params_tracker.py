@@ -137,7 +137,7 @@ def test_cli_set_a_tracker_key(ref_path, tmp_path, capsys):
     assert changed_lines(ref_path.read_text(), out.read_text()) == (["      n_init: 3"],
                                                               ["      n_init: 2"])
     assert main(["params", "set", str(ref_path), "tracker_2d_node.metric=manhattan",
-                 "--out", str(tmp_path / "bad.yaml")]) == 1
+                 "--out", str(tmp_path / "bad.yaml")]) == 2  # bad input: exit 2
     assert "loki_1.tracker_2d_node.metric: expected one of 'euclidean', 'cosine'" in \
         capsys.readouterr().err
     assert not (tmp_path / "bad.yaml").exists()
