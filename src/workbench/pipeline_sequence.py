@@ -306,7 +306,8 @@ def deployed_costmap(
     occupancy_map : workbench.io.maps.OccupancyMap
         The nav2 map (:func:`workbench.io.maps.read_nav2_map`).
     namespace : str, optional
-        Robot namespace (default: the first with ``pcl_preprocessing_node``).
+        Robot namespace (default: :meth:`~workbench.params.rosyaml.ParamsFile.default_namespace`,
+        the namespace every other node is read from).
     whole_map : bool
         The whole map at its resolution instead of the rolling window.
 
@@ -321,7 +322,7 @@ def deployed_costmap(
     from .params.rosyaml import ParamsFile
 
     pf = params_file if isinstance(params_file, ParamsFile) else ParamsFile.load(params_file)
-    ns = namespace or (pf.namespaces_with("pcl_preprocessing_node") or [""])[0]
+    ns = pf.default_namespace() if namespace is None else namespace.strip("/")
     cns = f"{ns}/{pre.local_costmap_namespace}".strip("/")
     notes = []
     if cns in pf.namespaces_with(pre.costmap_node_name):
