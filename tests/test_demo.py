@@ -333,3 +333,31 @@ def test_demo_deployed_chain_beside_the_single_frame_chain(demo_run, capsys):
     # the window drops the objects beyond 7.5 m: the whole map finds more of them
     assert dc["whole_map"]["tp"] > d["tp"]
     assert (out / "bev_deployed.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_demo_over_an_earlier_run_replaces_exactly_its_files(demo_run, tmp_path, capsys):
+    """A second run into the same --out leaves none of the first run's files behind (the sample's
+    bev_deployed.png beside a recording without poses), and never takes a user's file."""
+    import shutil
+
+    from workbench.io.atomic import MARKER
+    from workbench.sim import simulate
+
+    _, _, first = demo_run
+    out = tmp_path / "out"
+    shutil.copytree(first, out)
+    assert (out / "bev_deployed.png").exists() and (out / MARKER).exists()
+    rec = simulate(tmp_path / "rec", frames=2, seed=11, lidar="mid70", progress=False)
+    assert main(["demo", "--data", str(rec), "--out", str(out), "--no-progress"]) == 0
+    assert not (out / "bev_deployed.png").exists()  # the earlier run's, from other data
+    assert not (out / "deployed").exists()
+    listed = json.loads((out / MARKER).read_text())["files"]
+    on_disk = sorted(str(p.relative_to(out)) for p in out.rglob("*")
+                     if p.is_file() and p.name != MARKER)
+    assert listed == on_disk
+    assert json.loads((out / "summary.json").read_text())["frames"] == 2
+    (out / "notes.md").write_text("my notes")
+    capsys.readouterr()
+    assert main(["demo", "--data", str(rec), "--out", str(out), "--no-progress"]) == 2
+    assert "notes.md" in capsys.readouterr().err
+    assert (out / "notes.md").read_text() == "my notes"
