@@ -186,7 +186,7 @@ def run_tabletop_bench(repeat: int = 5, *, seed: int = 0, views: int = 10,
     vs = {name: capture_views(name, views, seed=seed + 1000) for name in OBJECT_NAMES}
     X, y = training_features(vs, p)
     model, report = train_classifier(X, y, feature_settings=feature_settings(p))
-    per_scene = 15 * repeat + 2 * repeat + 6
+    per_scene = 14 * repeat  # 6 paired stages (2 runs each), classify, end to end
     bar = tqdm(total=len(pick_lists) * per_scene, desc="bench tabletop", disable=not progress, leave=False)
     scenes = []
     for n in pick_lists:
