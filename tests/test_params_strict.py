@@ -137,8 +137,8 @@ def test_misspelt_node_is_never_answered_from_another_namespace():
     with pytest.raises(ParamsError) as exc:
         pf.node_params("clustering_node")
     assert _message(exc) == (
-        "m.yaml: no node 'clustering_node' in namespace 'loki_1' (chosen: no namespace was "
-        "given) (namespaces with it: 'odin_1'); loki_1.clustring_node (line 5): unknown node; "
+        "m.yaml: no node 'clustering_node' in namespace 'loki_1' (chosen as no namespace was "
+        "given; namespaces with it: 'odin_1'); loki_1.clustring_node (line 5): unknown node; "
         "did you mean clustering_node?")
     with pytest.raises(ParamsError, match="did you mean clustering_node"):
         pf.get("clustering_node")
@@ -200,8 +200,8 @@ def test_namespace_is_chosen_once_for_every_node():
     assert pf.node_params("pcl_preprocessing_node").crop is True
     with pytest.raises(ParamsError) as exc:
         pf.node_params("clustering_node")
-    assert _message(exc) == ("p.yaml: no node 'clustering_node' in namespace 'loki_1' (chosen: "
-                             "no namespace was given) (namespaces with it: 'odin_1')")
+    assert _message(exc) == ("p.yaml: no node 'clustering_node' in namespace 'loki_1' (chosen "
+                             "as no namespace was given; namespaces with it: 'odin_1')")
     assert pf.get("map_server", "") == {"a": 1}
     with pytest.raises(ParamsError, match="namespaces with it: ''"):
         pf.get("map_server")

@@ -332,11 +332,13 @@ def resolve(entries: list[Entry], name: str, node: str, namespace: str | None,
 
 
 def _missing(entries: list[Entry], name: str, node: str, ns: str, chosen: bool) -> str:
-    where = f"namespace {ns!r}" + (" (chosen: no namespace was given)" if chosen else "")
     others = [n for n in namespaces_with(entries, node) if n != ns]
-    msg = f"{name}: no node {node!r} in {where}"
+    notes = ["chosen as no namespace was given"] if chosen else []
     if others:
-        msg += f" (namespaces with it: {', '.join(map(repr, others))})"
+        notes.append(f"namespaces with it: {', '.join(map(repr, others))}")
+    msg = f"{name}: no node {node!r} in namespace {ns!r}"
+    if notes:
+        msg += f" ({'; '.join(notes)})"
     here = {e.node: e for e in entries if e.namespace == ns and e.pattern is None}
     near = close_names(node, here)
     if near:
