@@ -361,3 +361,23 @@ def test_demo_over_an_earlier_run_replaces_exactly_its_files(demo_run, tmp_path,
     assert main(["demo", "--data", str(rec), "--out", str(out), "--no-progress"]) == 2
     assert "notes.md" in capsys.readouterr().err
     assert (out / "notes.md").read_text() == "my notes"
+
+
+def test_the_readme_sim_line_reproduces_the_sample(demo_run, tmp_path):
+    """README: `workbench sim --frames 20 --seed 7 --lidar mid70 --camera --map
+    --no-map-furniture --out data/sample` writes the sample scenario, map and poses included."""
+    import re
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    line = re.search(r"^workbench sim --frames 20 --seed 7 [^\n]*--out data/sample$", readme,
+                     re.M).group(0)
+    out = tmp_path / "sample"
+    argv = line.split()[1:]
+    argv[argv.index("data/sample")] = str(out)
+    assert main([*argv, "--quiet"]) == 0
+    _, data, _ = demo_run
+    for rel in ("ground_truth.json", "poses.csv", "map/map.yaml", "map/map.pgm",
+                "pcl/pcl000000.pcd", "pcl/pcl000019.pcd", "image/frame000007.jpg",
+                "camera_info.yaml"):
+        assert (out / rel).read_bytes() == (data / rel).read_bytes(), rel
