@@ -43,6 +43,7 @@ __all__ = [
     "transform_error",
     "calibrate_extrinsics_points",
     "check_overlap",
+    "constraint_advice",
 ]
 
 #: Names of the six perturbation axes, in the order of ``x = (w, dt)``.
@@ -386,3 +387,51 @@ def _numeric_jacobian(fun, x0: np.ndarray, steps: tuple[float, float] = (1e-6, 1
 def relative_transform(T_a: np.ndarray, T_b: np.ndarray) -> np.ndarray:
     """``T_a @ inv(T_b)``: the fixed transform taking frame b's pose to frame a's."""
     return check_transform(T_a, "T_a") @ invert_transform(T_b)
+
+
+#: What data would constrain each axis better, per method (camera optical axes: x right,
+#: y down, z forward).
+_ADVICE = {
+    "target": {
+        "rot_x": "tilt the board more about the camera's x axis (top towards or away from "
+                 "the camera) in some views",
+        "rot_y": "turn the board more about the camera's y axis (left or right edge towards "
+                 "the camera) in some views",
+        "rot_z": "tilt the board more, both ways, in more views (a rotation about the viewing "
+                 "axis is fixed by tilted boards' normals)",
+        "trans": "more views, with the board at several distances and tilted (parallel boards "
+                 "leave the translation along them free)",
+    },
+    "points": {
+        "rot": "more pairs, spread over the whole image",
+        "trans": "more pairs, at several distances (near and far points)",
+    },
+    "refine": {
+        "rot": "more frames, facing more structure (edges across the whole image)",
+        "trans": "more frames facing more structure near the sensor (a few metres away: "
+                 "distant edges trade a translation for a rotation)",
+    },
+}
+
+
+def constraint_advice(result: ExtrinsicsResult) -> list[str]:
+    """Per poorly constrained axis of a result, its sigma and what data would fix it.
+
+    Returns
+    -------
+    list of str
+        One line per axis of ``result.poorly_constrained`` (empty when none), e.g.
+        ``"rot_x: sigma 0.81 deg > 0.5: tilt the board more about the camera's x axis ..."``.
+    """
+    table = _ADVICE.get(result.method, _ADVICE["refine"])
+    sig = np.concatenate([result.sigma_rot_deg, result.sigma_trans_m])
+    out = []
+    for name in result.poorly_constrained:
+        k = AXES.index(name)
+        if k < 3:
+            what = f"sigma {sig[k]:.2f} deg > {result.poor_rot_deg:g}"
+        else:
+            what = f"sigma {sig[k] * 100:.1f} cm > {result.poor_trans_m * 100:g}"
+        hint = table.get(name) or table.get(name.split("_")[0], "more data")
+        out.append(f"{name}: {what}: {hint}")
+    return out

@@ -67,7 +67,8 @@ from .extrinsics import (
 )
 from .models import CameraModel
 
-__all__ = ["board_pose_from_image", "board_points_in_cloud", "calibrate_extrinsics_target",
+__all__ = ["BoardCandidate", "board_candidates_in_cloud", "board_corner_pairs",
+           "board_pose_from_image", "board_points_in_cloud", "calibrate_extrinsics_target",
            "MIN_TARGET_POSES"]
 
 #: Fewest board poses the target method accepts.
@@ -84,6 +85,12 @@ def board_pose_from_image(image: np.ndarray, board, camera: CameraModel
     rms_px : float
         RMS reprojection error of the corners.
     """
+    got = _detect_and_pose(image, board, camera)
+    return None if got is None else got[:2]
+
+
+def _detect_and_pose(image: np.ndarray, board, camera: CameraModel):
+    """``(T_cam_board, rms_px, detection)`` of :func:`board_pose_from_image`, or None."""
     det = board.detect(image)
     if det is None or len(det) < 4:
         return None
@@ -101,7 +108,7 @@ def board_pose_from_image(image: np.ndarray, board, camera: CameraModel
     T[:3, 3] = tvec.reshape(3)
     proj, _ = camera.project(obj @ T[:3, :3].T + T[:3, 3])
     rms = float(np.sqrt(np.mean(np.sum((proj - uv) ** 2, axis=1))))
-    return T, rms
+    return T, rms, det
 
 
 def _plane_frame(normal: np.ndarray) -> np.ndarray:
@@ -357,6 +364,76 @@ def _signed_rect_distance(xy: np.ndarray, x0, y0, x1, y1) -> np.ndarray:
     return outside + inside
 
 
+def _board_poses(views, board, camera: CameraModel, names, *, T_cam_boards, region,
+                 plane_distance: float, size_tolerance: float, max_candidates: int,
+                 max_angle_deg: float, max_points_per_pose: int, progress: bool, size,
+                 centre_b: np.ndarray):
+    """Per view the camera's board pose and the board's LiDAR points (module doc).
+
+    Returns ``(poses, skipped, pnp_px)``: a dict per usable view (``name``, ``T_cam_board``,
+    ``n_cam``, ``d_cam``, ``n_lidar``, ``q`` (points of the plane term), ``hull`` (outline
+    points on the plane), ``centroid`` (centre of the LiDAR rectangle), ``size``,
+    ``indices``, ``detection``), the reason each other view was skipped, the PnP RMS (px).
+    """
+    skipped, pnp_px, dets = {}, {}, {}
+    seen = []  # (name, T_cam_board, candidates, cloud points) of the views with a board
+    for k, (name, (image, cloud)) in enumerate(tqdm(
+            list(zip(names, views, strict=False)), desc="target views", unit="view",
+            disable=not progress, leave=False)):
+        T_cb = None if T_cam_boards is None else T_cam_boards[k]
+        if T_cb is None:
+            got = _detect_and_pose(image, board, camera)
+            if got is None:
+                skipped[name] = f"board {board.spec} not found in the image"
+                continue
+            T_cb, pnp_px[name], dets[name] = got
+        else:
+            T_cb = check_transform(T_cb, f"T_cam_boards[{k}]")
+        pts = cloud.points if isinstance(cloud, Cloud) else np.asarray(cloud, dtype=np.float64)
+        found = board_candidates_in_cloud(pts, size, distance=plane_distance, region=region,
+                                          size_tolerance=size_tolerance)
+        if not found:
+            skipped[name] = (f"no plane of the board's size ({size[0]:.3f} x {size[1]:.3f} m, "
+                             f"+-{size_tolerance:.0%}) in the cloud")
+            continue
+        seen.append((name, T_cb, found[:max_candidates], pts))
+    # the board among each view's candidates: the one that agrees with the others through
+    # one rigid T_cam_lidar (a wall or floor fragment of the board's size does not)
+    n_cam = []
+    for _, T_cb, _, _ in seen:
+        n_c = T_cb[:3, 2].copy()
+        n_cam.append(-n_c if n_c @ T_cb[:3, 3] > 0 else n_c)  # face the camera
+    n_cam = np.array(n_cam).reshape(-1, 3)
+    c_cam = np.array([T_cb[:3, :3] @ centre_b + T_cb[:3, 3] for _, T_cb, _, _ in seen]
+                     ).reshape(-1, 3)
+    chosen, misfit = _pick_consistent([c for _, _, c, _ in seen], n_cam, c_cam,
+                                      max_angle_deg=max_angle_deg,
+                                      max_centre_m=max(0.1, 0.2 * float(np.hypot(*size))))
+    poses = []
+    for k, ((name, T_cb, found, pts), j) in enumerate(zip(seen, chosen, strict=True)):
+        if j is None:
+            why = "" if misfit[k] is None else (
+                f"; the closest is off by {misfit[k][0]:.1f} degrees and {misfit[k][1]:.2f} m")
+            skipped[name] = (f"none of the {len(found)} plane(s) of the board's size in the "
+                             f"cloud agrees with the board poses of the other views{why}")
+            continue
+        b = found[j]
+        q = np.asarray(pts, dtype=np.float64)[b.indices]
+        c = b.on_plane - b.on_plane.mean(axis=0)
+        try:
+            hull = ConvexHull(c @ _plane_frame(b.normal)).vertices
+        except QhullError:
+            hull = np.arange(len(q))
+        rng = np.random.default_rng(k)
+        sub = q if len(q) <= max_points_per_pose else q[rng.choice(len(q), max_points_per_pose,
+                                                                   replace=False)]
+        poses.append({"name": name, "T_cam_board": T_cb, "n_cam": n_cam[k],
+                      "d_cam": float(n_cam[k] @ T_cb[:3, 3]), "n_lidar": b.normal, "q": sub,
+                      "hull": b.on_plane[hull], "centroid": b.centre, "size": b.size,
+                      "indices": b.indices, "detection": dets.get(name)})
+    return poses, skipped, pnp_px
+
+
 def calibrate_extrinsics_target(views: Sequence[tuple[np.ndarray, Cloud | np.ndarray]], board,
                                 camera: CameraModel, *, margin: float | None = None,
                                 frame_names: Sequence[str] | None = None,
@@ -412,63 +489,13 @@ def calibrate_extrinsics_target(views: Sequence[tuple[np.ndarray, Cloud | np.nda
     x0, y0, x1, y1 = board.extent()
     x0, y0, x1, y1 = x0 - m, y0 - m, x1 + m, y1 + m
     size = (x1 - x0, y1 - y0)
-    skipped, pnp_px = {}, {}
-    seen = []  # (name, T_cam_board, candidates, cloud points) of the views with a board
     centre_b = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
-    for k, (name, (image, cloud)) in enumerate(tqdm(
-            list(zip(names, views, strict=False)), desc="target views", unit="view",
-            disable=not progress, leave=False)):
-        T_cb = None if T_cam_boards is None else T_cam_boards[k]
-        if T_cb is None:
-            got = board_pose_from_image(image, board, camera)
-            if got is None:
-                skipped[name] = f"board {board.spec} not found in the image"
-                continue
-            T_cb, pnp_px[name] = got
-        else:
-            T_cb = check_transform(T_cb, f"T_cam_boards[{k}]")
-        pts = cloud.points if isinstance(cloud, Cloud) else np.asarray(cloud, dtype=np.float64)
-        found = board_candidates_in_cloud(pts, size, distance=plane_distance, region=region,
-                                          size_tolerance=size_tolerance)
-        if not found:
-            skipped[name] = (f"no plane of the board's size ({size[0]:.3f} x {size[1]:.3f} m, "
-                             f"+-{size_tolerance:.0%}) in the cloud")
-            continue
-        seen.append((name, T_cb, found[:max_candidates], pts))
-    # the board among each view's candidates: the one that agrees with the others through
-    # one rigid T_cam_lidar (a wall or floor fragment of the board's size does not)
-    n_cam = []
-    for _, T_cb, _, _ in seen:
-        n_c = T_cb[:3, 2].copy()
-        n_cam.append(-n_c if n_c @ T_cb[:3, 3] > 0 else n_c)  # face the camera
-    n_cam = np.array(n_cam).reshape(-1, 3)
-    c_cam = np.array([T_cb[:3, :3] @ centre_b + T_cb[:3, 3] for _, T_cb, _, _ in seen]
-                     ).reshape(-1, 3)
-    chosen, misfit = _pick_consistent([c for _, _, c, _ in seen], n_cam, c_cam,
-                                      max_angle_deg=max_angle_deg,
-                                      max_centre_m=max(0.1, 0.2 * float(np.hypot(*size))))
-    poses = []
-    for k, ((name, T_cb, found, pts), j) in enumerate(zip(seen, chosen, strict=True)):
-        if j is None:
-            why = "" if misfit[k] is None else (
-                f"; the closest is off by {misfit[k][0]:.1f} degrees and {misfit[k][1]:.2f} m")
-            skipped[name] = (f"none of the {len(found)} plane(s) of the board's size in the "
-                             f"cloud agrees with the board poses of the other views{why}")
-            continue
-        b = found[j]
-        q = np.asarray(pts, dtype=np.float64)[b.indices]
-        c = b.on_plane - b.on_plane.mean(axis=0)
-        try:
-            hull = ConvexHull(c @ _plane_frame(b.normal)).vertices
-        except QhullError:
-            hull = np.arange(len(q))
-        rng = np.random.default_rng(k)
-        sub = q if len(q) <= max_points_per_pose else q[rng.choice(len(q), max_points_per_pose,
-                                                                   replace=False)]
-        poses.append({"name": name, "T_cam_board": T_cb, "n_cam": n_cam[k],
-                      "d_cam": float(n_cam[k] @ T_cb[:3, 3]), "n_lidar": b.normal, "q": sub,
-                      "hull": b.on_plane[hull], "centroid": b.centre, "size": b.size,
-                      "indices": b.indices})
+    poses, skipped, pnp_px = _board_poses(
+        views, board, camera, names, T_cam_boards=T_cam_boards, region=region,
+        plane_distance=plane_distance, size_tolerance=size_tolerance,
+        max_candidates=max_candidates, max_angle_deg=max_angle_deg,
+        max_points_per_pose=max_points_per_pose, progress=progress, size=size,
+        centre_b=centre_b)
     used = [p["name"] for p in poses]
     if len(poses) < min_poses:
         why = "; ".join(f"{k}: {v}" for k, v in skipped.items())
@@ -544,3 +571,125 @@ def calibrate_extrinsics_target(views: Sequence[tuple[np.ndarray, Cloud | np.nda
         details={"per_pose_m": per_pose, "skipped": skipped, "pnp_px": pnp_px,
                  "normal_spread_deg": spread, "n_board_points": {
                      p["name"]: len(p["q"]) for p in poses}})
+
+
+def _fit_outline(xy: np.ndarray, size: tuple[float, float], start: tuple, trim: float
+                 ) -> tuple[np.ndarray, float]:
+    """Centre ``(2,)`` and angle of the rectangle of the known ``size`` that best fits the
+    outline points ``xy`` (signed distances), the points well inside it (``trim``) dropped."""
+    w, h = size
+
+    def resid(p, pts):
+        c, s_ = np.cos(p[2]), np.sin(p[2])
+        loc = (pts - p[:2]) @ np.array([[c, -s_], [s_, c]])
+        return _signed_rect_distance(loc, -w / 2, -h / 2, w / 2, h / 2)
+
+    p = np.asarray(start, dtype=np.float64)
+    pts = xy
+    for _ in range(2):
+        p = least_squares(resid, p, args=(pts,), loss="soft_l1", f_scale=0.01).x
+        keep = resid(p, xy) > -trim
+        if keep.sum() < 4:
+            break
+        pts = xy[keep]
+    return p[:2], float(p[2])
+
+
+def board_corner_pairs(views: Sequence[tuple[np.ndarray, Cloud | np.ndarray]], board,
+                       camera: CameraModel, *, margin: float | None = None,
+                       frame_names: Sequence[str] | None = None,
+                       region: tuple[np.ndarray, np.ndarray] | None = None,
+                       plane_distance: float = 0.03, size_tolerance: float = 0.2,
+                       full_board_tolerance: float = 0.05, outline_trim_m: float = 0.03,
+                       progress: bool = False) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Pixel <-> LiDAR-point pairs of the board's corners, for the points method.
+
+    Per view the pixels are the corners detected in the image; the LiDAR points are the same
+    corners placed on the board found in the scan (as :func:`calibrate_extrinsics_target`
+    finds it): the rectangle of the board's known size fitted to the outline of its points
+    on their plane (:func:`_fit_outline`), the board's corner grid laid into it. The LiDAR
+    outline leaves the board's 180-degree turn (and a square board's quarter turns) open; the
+    turn taken is the one that makes the camera-to-LiDAR rotation the same in every view, the
+    camera's board poses deciding between those few discrete choices only. A view whose
+    LiDAR rectangle is more than ``full_board_tolerance`` (relative) smaller than the board
+    (the field of view or an occluder cuts it) gives no pairs: its corners would be shifted.
+
+    Returns
+    -------
+    uv : (N, 2) ndarray
+        Distorted pixels.
+    xyz : (N, 3) ndarray
+        LiDAR frame, metres.
+    info : dict
+        ``views`` (names of the views used), ``skipped`` (name -> reason), ``per_view``
+        (name -> number of pairs).
+
+    Raises
+    ------
+    ExtrinsicsError
+        No view gives pairs.
+    """
+    views = list(views)
+    names = list(frame_names) if frame_names is not None else [str(i) for i in range(len(views))]
+    m = board.square if margin is None else float(margin)
+    x0, y0, x1, y1 = board.extent()
+    x0, y0, x1, y1 = x0 - m, y0 - m, x1 + m, y1 + m
+    size = (x1 - x0, y1 - y0)
+    centre_b = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
+    poses, skipped, _ = _board_poses(
+        views, board, camera, names, T_cam_boards=None, region=region,
+        plane_distance=plane_distance, size_tolerance=size_tolerance, max_candidates=4,
+        max_angle_deg=5.0, max_points_per_pose=10 ** 9, progress=progress, size=size,
+        centre_b=centre_b)
+    fitted = []
+    for p in poses:
+        big, small = p["size"]
+        if big < max(size) * (1 - full_board_tolerance) or \
+                small < min(size) * (1 - full_board_tolerance):
+            skipped[p["name"]] = (f"the board's LiDAR outline ({big:.3f} x {small:.3f} m) is "
+                                  f"cut (field of view or an occluder): no corner pairs")
+            continue
+        n = p["n_lidar"]
+        F = _plane_frame(n)
+        o = p["centroid"]
+        xy = (p["hull"] - o) @ F
+        (cx, cy), (w, h), ang = cv2.minAreaRect(xy.astype(np.float32))
+        ang = np.radians(ang) + (0.0 if (w >= h) == (size[0] >= size[1]) else np.pi / 2)
+        c2, a = _fit_outline(xy, size, (cx, cy, ang), outline_trim_m)
+        # the board frame in the LiDAR frame: z into the plate (away from the sensor), x along
+        # the fitted side of the board's x extent, one of the turns that keep the outline
+        z = -n
+        turns = [0.0, np.pi] if size[0] != size[1] else [0.0, np.pi / 2, np.pi, 1.5 * np.pi]
+        cands = []
+        for tr in turns:
+            x = F @ np.array([np.cos(a + tr), np.sin(a + tr)])
+            R = np.stack([x, np.cross(z, x), z], axis=1)
+            cands.append(R)
+        fitted.append((p, o + F @ c2, cands))
+    if not fitted:
+        why = "; ".join(f"{k}: {v}" for k, v in skipped.items())
+        raise ExtrinsicsError("corner pairs: no view gives pairs" + (f" ({why})" if why else ""))
+
+    def rot_angle(R):
+        return float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
+
+    best = None
+    for R_ref in fitted[0][2]:
+        R_cl = fitted[0][0]["T_cam_board"][:3, :3] @ R_ref.T
+        pick, cost = [], 0.0
+        for p, _, cands in fitted:
+            errs = [rot_angle(p["T_cam_board"][:3, :3] @ R.T @ R_cl.T) for R in cands]
+            pick.append(int(np.argmin(errs)))
+            cost += min(errs)
+        if best is None or cost < best[0]:
+            best = (cost, pick)
+    obj = board.object_points()
+    uv, xyz, per_view = [], [], {}
+    for (p, centre, cands), j in zip(fitted, best[1], strict=True):
+        det = p["detection"]
+        ids = np.asarray(det.ids, dtype=np.int64)
+        uv.append(np.asarray(det.corners, dtype=np.float64).reshape(-1, 2))
+        xyz.append(centre + (obj[ids] - centre_b) @ cands[j].T)
+        per_view[p["name"]] = len(ids)
+    return np.concatenate(uv), np.concatenate(xyz), {
+        "views": list(per_view), "skipped": skipped, "per_view": per_view}

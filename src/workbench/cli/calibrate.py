@@ -2,6 +2,7 @@
 
     workbench calibrate intrinsics --images GLOB --board SPEC --square M ...
     workbench calibrate extrinsics ...
+    workbench calibrate pairs RECORDING --board SPEC --square M --out pairs.csv
 
 Each action lives in ``cli/calibrate_<name>.py`` with a ``register(subparsers)`` function,
 listed in :data:`SUBCOMMANDS` in the order of ``--help``.
@@ -15,7 +16,7 @@ import importlib
 __all__ = ["SUBCOMMANDS", "register"]
 
 #: Actions of ``workbench calibrate``: module ``cli/calibrate_<name>.py`` each.
-SUBCOMMANDS = ["intrinsics", "extrinsics"]
+SUBCOMMANDS = ["intrinsics", "extrinsics", "pairs"]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -1,13 +1,22 @@
 """``workbench calibrate extrinsics``: LiDAR-camera extrinsics by target, points or refine.
 
-    workbench calibrate extrinsics --method target RECORDING --board chessboard:7x5 --square 0.1
-    workbench calibrate extrinsics --method points --pairs pairs.csv --camera cam.yaml
-    workbench calibrate extrinsics --method refine --kitti TRAINING --frames 000001,000002
+    workbench calibrate extrinsics --method target RECORDING --board SPEC --square M
+    workbench calibrate extrinsics --method points --pairs pairs.csv (RECORDING | --camera cam.yaml)
+    workbench calibrate extrinsics --method refine (RECORDING --init "12 numbers" | --kitti TRAINING --frames 000001,000002)
+
+``workbench calibrate pairs RECORDING --board SPEC --square M --out pairs.csv`` writes the
+pairs file of the points method from the board views of a recording.
 
 On KITTI the camera is image_2's (P2 with R0_rect) and ``T_cam_lidar`` is reported, and
-``--init`` read, in the frame of ``Tr_velo_to_cam`` (the unrectified reference camera 0); the
-fixed ``R0_rect`` and P2 baseline are applied to project into image_2. Exit 1 when the data
-cannot give a calibration, 2 on bad arguments or files.
+``--init`` read, in the frame of ``Tr_velo_to_cam`` (the unrectified reference camera 0; the
+start is KITTI's own calibration without ``--init``); the fixed ``R0_rect`` and P2 baseline are
+applied to project into image_2. The refine adds the reflectance term (``--nid-weight``
+"auto": 10 when every frame's cloud has an intensity field, else 0).
+
+Exit 0 with a calibration; 1 when the data cannot give one, or when its uncertainty names an
+axis poorly constrained (printed with what data would fix it; nothing is exported unless
+``--force``); 2 on bad arguments or files. Progress bars go to stderr (``--quiet``: none), so
+that stdout holds only the result (``--json``: JSON).
 """
 
 from __future__ import annotations
@@ -53,16 +62,48 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--intensity-factor", type=float, default=None, metavar="F",
                    help="refine: an intensity edge is a step of F noise sigmas (default 4; 6 "
                         "for a scan whose intensity has no texture)")
-    p.add_argument("--nid-weight", type=float, default=0.0, metavar="W",
+    p.add_argument("--nid-weight", default="auto", metavar="W|auto",
                    help="refine: weight of the reflectance term, the NID of LiDAR intensity "
-                        "against image grey (0: edges only; 10 for real scans such as KITTI's, "
-                        "whose translation edges alone do not fix; slower)")
+                        "against image grey (default auto: 10 when every frame's cloud has "
+                        "an intensity field, as KITTI's, whose translation edges alone do not "
+                        "fix; else 0; 0: edges only, faster; generated scenes, whose "
+                        "intensity has no texture: 0)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="calibration",
                    help="folder of the exported files (default calibration/)")
     p.add_argument("--no-export", action="store_true", help="write no files")
-    p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--force", action="store_true",
+                   help="export (and exit 0) even when an axis is poorly constrained")
+    p.add_argument("--json", action="store_true", help="print JSON (stdout holds only it)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars (on stderr)")
     p.set_defaults(func=run)
+
+
+def _nid_weight(text: str) -> float | None:
+    """``--nid-weight``: ``auto`` (None) or a number >= 0."""
+    if text.strip().lower() == "auto":
+        return None
+    try:
+        w = float(text)
+    except ValueError as exc:
+        raise WorkbenchError(f"--nid-weight: expected a number >= 0 or auto, got {text!r}"
+                             ) from exc
+    if not (np.isfinite(w) and w >= 0):
+        raise WorkbenchError(f"--nid-weight must be >= 0, got {text}")
+    return w
+
+
+#: ``--nid-weight auto`` on clouds that all have an intensity field.
+AUTO_NID_WEIGHT = 10.0
+
+
+def auto_nid_weight(frames) -> float:
+    """The reflectance weight ``--nid-weight auto`` gives: 10 when every frame's cloud has an
+    intensity field, else 0."""
+    from ..types import Cloud
+
+    has = [isinstance(c, Cloud) and "intensity" in c.fields for _, c in frames]
+    return AUTO_NID_WEIGHT if has and all(has) else 0.0
 
 
 def _parse_init(text: str) -> np.ndarray:
@@ -159,7 +200,7 @@ def run(args: argparse.Namespace) -> int:
 
             board = Board.parse(args.board, square=args.square, marker=args.marker)
             res = calibrate_extrinsics_target(frames, board, camera, margin=args.margin,
-                                              frame_names=names)
+                                              frame_names=names, progress=not args.quiet)
         else:
             if T_init is None:
                 raise WorkbenchError("--method refine needs a starting guess: --init "
@@ -168,29 +209,38 @@ def run(args: argparse.Namespace) -> int:
                                               and not args.intensity_factor > 0):
                 raise WorkbenchError("--across-weight must be >= 0 and --intensity-factor > 0, "
                                      f"got {args.across_weight} and {args.intensity_factor}")
-            if not (np.isfinite(args.nid_weight) and args.nid_weight >= 0):
-                raise WorkbenchError(f"--nid-weight must be >= 0, got {args.nid_weight}")
+            nid = _nid_weight(str(args.nid_weight))
+            nid = auto_nid_weight(frames) if nid is None else nid
             from ..camera.extrinsics_refine import refine_extrinsics
 
             res = refine_extrinsics(frames, camera, T_init, frame_names=names,
                                     n_bootstrap=args.bootstrap, seed=args.seed,
                                     colour=args.colour_edges,
                                     across_weight=args.across_weight,
-                                    nid_weight=args.nid_weight, progress=not args.json,
+                                    nid_weight=nid, progress=not args.quiet,
                                     edge_kwargs=None if args.intensity_factor is None else
                                     {"intensity_factor": args.intensity_factor})
     except ExtrinsicsError as exc:
         print(f"workbench calibrate extrinsics: cannot calibrate: {exc}", file=sys.stderr)
         return 1
     res = res.in_frame(T_report_cam)
+    from ..camera.extrinsics import constraint_advice
+
+    advice = constraint_advice(res)
+    accept = not advice or args.force
     out = res.to_dict()
     out["T_cam_lidar_frame"] = frame_desc
+    if args.method == "refine":
+        out["nid_weight"] = nid
     if "ms_per_frame" in res.details:
         out["ms_per_frame"] = res.details["ms_per_frame"]
-    if not args.no_export:
+    if advice:
+        out["advice"] = advice
+    if accept and not args.no_export:
         from ..io.extrinsics import export_extrinsics
 
         out["files"] = {k: str(v) for k, v in export_extrinsics(res, args.out).items()}
+    out["exported"] = "files" in out
     if args.json:
         print(json.dumps(out, indent=2))
     else:
@@ -199,4 +249,9 @@ def run(args: argparse.Namespace) -> int:
         print(np.array2string(res.T_cam_lidar, precision=6, suppress_small=True))
         for k, v in out.get("files", {}).items():
             print(f"wrote {k}: {v}")
-    return 0
+    if advice:
+        head = ("poorly constrained (exported anyway: --force)" if args.force else
+                "poorly constrained: nothing exported (--force exports anyway)")
+        print(f"workbench calibrate extrinsics: {head}; what would fix it:\n  "
+              + "\n  ".join(advice), file=sys.stderr)
+    return 0 if accept else 1

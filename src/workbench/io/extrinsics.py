@@ -207,9 +207,18 @@ def read_correspondences(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarra
     """
     p = Path(path)
     try:
-        text = p.read_text()
+        data = p.read_bytes()
     except OSError as exc:
         raise ExtrinsicsFileError(p, f"cannot read: {exc.strerror or exc}") from exc
+    try:
+        if b"\x00" in data:
+            raise UnicodeDecodeError("utf-8", data, data.index(b"\x00"),
+                                     data.index(b"\x00") + 1, "a NUL byte")
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ExtrinsicsFileError(
+            p, f"not a text file ({exc.reason} at byte {exc.start}); expected CSV with the "
+               "columns u,v,x,y,z or JSON pairs") from None
     rows: list[list[float]] = []
     if p.suffix.lower() == ".json" or text.lstrip().startswith(("{", "[")):
         try:
