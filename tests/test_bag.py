@@ -783,3 +783,48 @@ def test_ros1_bag(tmp_path):
         for k, r in enumerate(recs):
             np.testing.assert_array_equal(b.cloud(k).fields["tag"], r["tag"])
             np.testing.assert_array_equal(b.cloud(k).points[:, 2], r["z"])
+
+
+def _clouds_bag(path, plugin, n=40):
+    rng = np.random.default_rng(12)
+    msgs = []
+    for k in range(n):
+        r = livox_cloud(rng, 50)
+        msgs.append(("/pts", PC2, T0 + k, pointcloud2(
+            T0 + k, "l", [(*f, 1) for f in LIVOX], r.tobytes(), width=len(r), point_step=18,
+            row_step=18 * len(r))))
+    return write(path, PLUGINS[plugin], msgs)
+
+
+def test_corrupt_mcap_record_is_a_bag_error(tmp_path):
+    """rosbags' mcap reader raised a bare OverflowError on a record length past the file."""
+    path = _clouds_bag(tmp_path / "b", "mcap")
+    storage = next(path.glob("*.mcap"))
+    data = bytearray(storage.read_bytes())
+    at = data.index(b"\x05", 8 + 1 + 8 + 20)  # a message record opcode after the header
+    data[at + 1: at + 9] = (2**62).to_bytes(8, "little")
+    storage.write_bytes(bytes(data))
+    with pytest.raises(BagError, match=r"b: the bag's storage is corrupt or truncated"):
+        with Bag.open(path) as bag:
+            for i in range(len(bag)):
+                bag.cloud(i)
+
+
+def test_storage_error_while_reading_is_a_bag_error(tmp_path, monkeypatch):
+    """sqlite3's 'database disk image is malformed' raised while messages are read (a db3
+    truncated or flipped in its message pages) is a BagError naming the bag."""
+    import sqlite3
+
+    path = _clouds_bag(tmp_path / "b", "sqlite3", n=3)
+    with Bag.open(path) as bag:
+        good = bag._reader.messages
+
+        def broken(*args, **kwargs):
+            yield next(iter(good(*args, **kwargs)))
+            raise sqlite3.DatabaseError("database disk image is malformed")
+
+        monkeypatch.setattr(bag._reader, "messages", broken)
+        assert len(bag.cloud(0)) == 50
+        with pytest.raises(BagError, match=r"b: the bag's storage is corrupt or truncated "
+                                           r"\(DatabaseError: database disk image"):
+            list(bag.messages("/pts"))

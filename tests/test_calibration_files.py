@@ -363,3 +363,24 @@ def test_a_failed_write_leaves_the_old_file(tmp_path):
         write_camera_info(path, "not a camera")
     assert path.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cam.yml"]
+
+
+def test_duplicate_key_in_camera_info_names_both_lines(tmp_path):
+    """ruamel raised its DuplicateKeyError (marking the mapping's start, not the first key)."""
+    text = OST_YAML.replace("camera_name: narrow_stereo\n",
+                            "camera_name: narrow_stereo\nimage_width: 1280\n")
+    with pytest.raises(CalibrationFileError,
+                       match=r"bad\.yaml:4: duplicate key 'image_width' \(first at line 1\)"):
+        read_camera_info(_ost(tmp_path, text))
+    text = OST_YAML.replace("  rows: 1\n  cols: 5\n", "  rows: 1\n  cols: 5\n  rows: 5\n")
+    with pytest.raises(CalibrationFileError,
+                       match=r"bad\.yaml:14: duplicate key 'rows' \(first at line 12\)"):
+        read_camera_info(_ost(tmp_path, text))
+
+
+def test_duplicate_key_in_opencv_yaml_names_both_lines(tmp_path):
+    path = tmp_path / "x.yml"
+    path.write_text(OPENCV_YAML + "image_height: 720\n")  # lines counted with the %YAML header
+    with pytest.raises(CalibrationFileError,
+                       match=r"x\.yml:18: duplicate key 'image_height' \(first at line 4\)"):
+        read_opencv_yaml(path)

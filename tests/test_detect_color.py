@@ -371,3 +371,18 @@ def test_generated_frames_recall_and_precision(generated):
                            for r in generated)
     assert per_class["box"] >= 15 and per_class["person"] >= 6  # both classes are tested
     assert recall > 0.9 and precision > 0.9
+
+
+def test_duplicate_colour_names_both_lines(tmp_path):
+    ranges = tmp_path / "ranges.yaml"
+    ranges.write_text("# ranges\nred: [0, 10, 175, 255, 70, 255]\ngreen: [40, 80, 100, 255, 50, "
+                      "255]\nred: [170, 179, 175, 255, 70, 255]\n")
+    with pytest.raises(ColorConfigError,
+                       match=r"ranges\.yaml:4: duplicate key 'red' \(first at line 2\)"):
+        read_color_config(ranges)
+    ranges.write_text("red: [0, 10, 175, 255, 70, 255]\n")
+    labels = tmp_path / "labels.yaml"
+    labels.write_text("red: 1\nred: 2\n")
+    with pytest.raises(ColorConfigError,
+                       match=r"labels\.yaml:2: duplicate key 'red' \(first at line 1\)"):
+        read_color_config(ranges, labels)

@@ -368,3 +368,30 @@ def test_frame_errors(tmp_path):
     for bad in ("abc", "1234567", -1):
         with pytest.raises(WorkbenchError, match="frame id"):
             kitti_frame_id(bad)
+
+
+LABEL_DONTCARE = "DontCare -1 -1 -10 503.89 169.71 590.61 190.13 -1 -1 -1 -1000 -1000 -1000 -10\n"
+
+
+@pytest.mark.parametrize("occluded", ["nan", "inf", "1.5", "7", "-2", "1e308"])
+def test_label_occluded_must_be_a_small_integer(tmp_path, occluded):
+    """A DontCare row with NaN ``occluded`` gave a bare ValueError from int(nan)."""
+    calib = read_kitti_calib(_write_calib(tmp_path / "c.txt"))
+    path = tmp_path / "l.txt"
+    path.write_text(LABEL_DONTCARE + LABEL_DONTCARE.replace("-1 -1 -10", f"-1 {occluded} -10"))
+    with pytest.raises(KittiError, match=rf"l\.txt:2 \(occluded\): expected an integer -1\.\.3"
+                                         rf".*got '{occluded}'"):
+        read_kitti_labels(path, calib)
+
+
+def test_labels_and_calib_that_are_not_utf8_name_the_line(tmp_path):
+    calib_path = _write_calib(tmp_path / "c.txt")
+    calib = read_kitti_calib(calib_path)
+    path = tmp_path / "l.txt"
+    path.write_bytes(LABEL_DONTCARE.encode() + b"Car\xe9 0.00 0 1.85 387.63 181.54 423.81 203.12 "
+                     b"1.67 1.87 3.69 -16.53 2.39 58.49 1.57\n")
+    with pytest.raises(KittiError, match=r"l\.txt:2: not UTF-8 text \(byte 0xe9\)"):
+        read_kitti_labels(path, calib)
+    calib_path.write_bytes(calib_path.read_bytes().replace(b"R0_rect", b"R0_r\xffct"))
+    with pytest.raises(KittiError, match=r"c\.txt:5: not UTF-8 text"):
+        read_kitti_calib(calib_path)

@@ -121,3 +121,44 @@ def test_real_maps(name, resolution, origin):
     expected = np.where(occ > 0.9, 100, np.where(occ < 0.1, 0, -1))[::-1]
     np.testing.assert_array_equal(m.data, expected)
     assert set(np.unique(m.data).tolist()) == {-1, 0, 100}
+
+
+# ------------------------------------------------------------------ bad files found by fuzzing
+
+
+def test_map_yaml_that_is_not_utf8_names_the_file_and_line(tmp_path):
+    path = write_map(tmp_path, PIXELS)
+    path.write_bytes(path.read_bytes().replace(b"resolution", b"resol\xd8tion"))
+    with pytest.raises(MapFileError, match=r"m\.yaml:2: not UTF-8 text"):
+        read_nav2_map(path)
+
+
+def test_binary_file_given_as_the_map_yaml(tmp_path):
+    path = tmp_path / "m.yaml"
+    path.write_bytes(b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\xff\xfe")
+    with pytest.raises(MapFileError, match=r"m\.yaml:1: not UTF-8 text"):
+        read_nav2_map(path)
+
+
+def test_duplicate_key_in_the_map_yaml_names_both_lines(tmp_path):
+    path = write_map(tmp_path, PIXELS, extra="resolution: 0.5\n")
+    with pytest.raises(MapFileError,
+                       match=r"m\.yaml:7: duplicate key 'resolution' \(first at line 2\)"):
+        read_nav2_map(path)
+
+
+@pytest.mark.parametrize("header", [b"P5\n3 2\n25\xc8\n", b"P5\n\x873 2\n255\n",
+                                    b"P5\n3 2\n1e308\n"])
+def test_pgm_header_with_non_numbers(tmp_path, header):
+    with pytest.raises(MapFileError, match=r"m\.pgm: bad PGM header"):
+        read_nav2_map(write_map(tmp_path, PIXELS, header=header))
+
+
+@pytest.mark.parametrize("values, problem", [("0 254 nan 1 2 3", "bad P2 pixel value b'nan'"),
+                                             ("0 254 -1 1 2 3", "value -1 outside 0..255"),
+                                             ("0 254 256 1 2 3", "value 256 outside 0..255")])
+def test_ascii_pgm_pixels_that_are_not_grey_levels(tmp_path, values, problem):
+    path = write_map(tmp_path, PIXELS)
+    (tmp_path / "m.pgm").write_bytes(b"P2\n3 2\n255\n" + values.encode() + b"\n")
+    with pytest.raises(MapFileError, match=r"m\.pgm: .*" + problem.replace("(", r"\(")):
+        read_nav2_map(path)

@@ -102,3 +102,26 @@ def test_missing_file_and_empty(tmp_path):
         read_mot(tmp_path / "none.txt")
     (tmp_path / "empty.txt").write_text("")
     assert len(read_mot(tmp_path / "empty.txt")) == 0
+
+
+def test_unique_ids_per_frame(tmp_path):
+    path = tmp_path / "res.txt"
+    path.write_text("1,3,0,0,10,10,-1\n1,4,20,0,10,10,-1\n2,3,1,0,10,10,-1\n2,3,50,0,10,10,-1\n")
+    assert len(read_mot(path)) == 4  # a plain read (detections, anything) keeps every row
+    with pytest.raises(MotError, match=r"res\.txt:4: frame 2: id 3 appears twice \(first on "
+                                       r"line 3\)"):
+        read_mot(path, unique_ids=True)
+    # detections: id -1 repeats in every frame, which is not a duplicate
+    path.write_text("1,-1,0,0,10,10,0.9\n1,-1,20,0,10,10,0.8\n2,-1,1,0,10,10,0.7\n")
+    assert len(read_mot(path, unique_ids=True)) == 3
+
+
+@pytest.mark.parametrize("row", ["99999999999999999999,1,0,0,10,10,1",
+                                 "1,1e300,0,0,10,10,1",
+                                 "1,-9223372036854775809,0,0,10,10,1"])
+def test_frame_and_id_beyond_int64_are_errors(tmp_path, row):
+    """Such values used to wrap silently in astype(int64) (a RuntimeWarning)."""
+    path = tmp_path / "big.txt"
+    path.write_text(row + "\n")
+    with pytest.raises(MotError, match=r"big\.txt:1: frame and id must be integers below 2\*\*53"):
+        read_mot(path)

@@ -749,3 +749,24 @@ def test_write_accepts_str_paths_and_big_endian(tmp_path):
     back = read_pcd(path)
     assert back.fields["v"].dtype == np.dtype("<i4")
     np.testing.assert_array_equal(back.fields["v"], [1, 2])
+
+
+def test_ascii_value_outside_float32_is_an_error(tmp_path):
+    """1e308 in an F 4 field became inf with a RuntimeWarning; now the row and value are named."""
+    head = ("VERSION 0.7\nFIELDS x y z intensity\nSIZE 4 4 4 {}\nTYPE F F F F\nCOUNT 1 1 1 1\n"
+            "WIDTH 2\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 2\nDATA ascii\n")
+    path = tmp_path / "big.pcd"
+    for size, ok in ((4, False), (8, True)):  # all-F fast path
+        path.write_text(head.format(size) + "1 2 3 4\n5 6 7 1e308\n")
+        if ok:
+            assert read_pcd(path).fields["intensity"][1] == 1e308
+        else:
+            with pytest.raises(PCDError, match=r"big\.pcd:12: ascii data row 2: '1e308' is "
+                                               r"outside the range of F 4"):
+                read_pcd(path)
+    path.write_text(head.format(4).replace("TYPE F F F F", "TYPE F F F U")
+                    + "1 2 3e39 4\n5 6 7 1\n")  # the per-column path
+    with pytest.raises(PCDError, match=r"big\.pcd:11: ascii data row 1: '3e39' is outside"):
+        read_pcd(path)
+    path.write_text(head.format(4) + "1 2 nan inf\n5 6 7 -inf\n")  # nan / inf stay allowed
+    assert np.isinf(read_pcd(path).fields["intensity"]).all()

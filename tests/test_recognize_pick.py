@@ -140,3 +140,27 @@ def test_figures(scenes, trained):
     ax = plot_confusion(trained[3])
     assert "5-fold accuracy" in ax.get_title()
     assert len(ax.texts) == np.count_nonzero(trained[3].confusion)
+
+
+def test_duplicate_keys_in_pick_list_and_dropbox_name_both_lines(tmp_path):
+    """ruamel's DuplicateKeyError escaped load_yaml's handling as a bare 'not valid YAML'
+    naming only the mapping's start; now both lines are named."""
+    path = tmp_path / "pick_list.yaml"
+    path.write_text("object_list:\n  - name: soap\n    group: red\n    name: glue\n")
+    with pytest.raises(TabletopError,
+                       match=r"pick_list\.yaml:4: duplicate key 'name' \(first at line 2\)"):
+        read_pick_list(path)
+    path = tmp_path / "dropbox.yaml"
+    path.write_text("dropbox:\n  - name: left\n    group: red\n    position: [0, 0.7, 0.6]\n"
+                    "dropbox: []\n")
+    with pytest.raises(TabletopError,
+                       match=r"dropbox\.yaml:5: duplicate key 'dropbox' \(first at line 1\)"):
+        read_dropbox(path)
+
+
+def test_pick_list_that_is_not_utf8_names_the_line(tmp_path):
+    path = tmp_path / "pick_list.yaml"
+    path.write_bytes(b"object_list:\n  - name: s\xe9ap\n    group: red\n")
+    with pytest.raises(TabletopError, match=r"pick_list\.yaml:2: cannot read the pick list "
+                                            r"file: not UTF-8 text \(byte 0xe9"):
+        read_pick_list(path)

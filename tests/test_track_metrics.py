@@ -205,3 +205,31 @@ def test_tud_campus_matches_trackeval(shared_file):
                                                   clear["PT"], clear["ML"])  # fmt: skip
     assert s.mota == pytest.approx(clear["MOTA"], abs=1e-9)
     assert s.idf1 == pytest.approx(ident["IDF1"], abs=1e-9)
+
+
+def test_cli_rejects_an_id_twice_in_one_frame(tmp_path, capsys):
+    """Two boxes of one id in one frame scored better than the tracker's real output."""
+    gt = tmp_path / "gt.txt"
+    write_mot(gt, _table([[1, 1, 0, 0, 10, 10, 1], [1, 2, 40, 0, 10, 10, 1],
+                          [2, 1, 0, 0, 10, 10, 1], [2, 2, 40, 0, 10, 10, 1]]))
+    res = tmp_path / "res.txt"
+    res.write_text("1,7,0,0,10,10,-1\n1,7,40,0,10,10,-1\n2,7,0,0,10,10,-1\n2,7,40,0,10,10,-1\n")
+    assert main(["mot-eval", "--gt", str(gt), "--res", str(res)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "res.txt:2: frame 1: id 7 appears twice (first on line 1)" in err[0]
+    assert main(["mot-eval", "--gt", str(res), "--res", str(gt)]) == 2  # in gt too
+    assert "res.txt:2: frame 1: id 7" in capsys.readouterr().err
+
+
+def test_cli_warns_on_id_minus_one(tmp_path, capsys):
+    gt = tmp_path / "gt.txt"
+    write_mot(gt, _table([[1, 1, 0, 0, 10, 10, 1], [2, 1, 0, 0, 10, 10, 1]]))
+    res = tmp_path / "det.txt"
+    res.write_text("1,-1,0,0,10,10,0.9\n2,-1,0,0,10,10,0.8\n2,-1,30,0,10,10,0.3\n")
+    assert main(["mot-eval", "--gt", str(gt), "--res", str(res), "--json"]) == 0
+    captured = capsys.readouterr()
+    warnings = captured.err.strip().splitlines()
+    assert len(warnings) == 1 and warnings[0].startswith(f"warning: {res}: 3 of 3 rows have id -1")
+    assert json.loads(captured.out)["gt"] == 2
+    assert main(["mot-eval", "--gt", str(gt), "--res", str(gt)]) == 0
+    assert capsys.readouterr().err == ""

@@ -835,7 +835,7 @@ class Bag:
         rank: dict[tuple[int, int], int] = defaultdict(int)
         with tqdm(total=total, desc=f"indexing {self.path.name}", unit="msg",
                   disable=not progress) as bar:
-            for conn, t_ns, raw in self._reader.messages(connections=conns):
+            for conn, t_ns, raw in self._storage(connections=conns):
                 key = (id(conn), t_ns)
                 r = rank[key]
                 rank[key] += 1
@@ -849,6 +849,20 @@ class Bag:
                 self._index[conn.topic].append(_Entry(conn, int(t_ns), r, stamp))
                 bar.update()
 
+    def _storage(self, **kwargs: object) -> Iterator[tuple[object, int, bytes]]:
+        """rosbags' ``messages(**kwargs)``; a storage file that breaks while it is read (a
+        corrupt sqlite3 page, a bad mcap record) is a :class:`BagError` naming the bag."""
+        it = iter(self._reader.messages(**kwargs))
+        while True:
+            try:
+                item = next(it)
+            except StopIteration:
+                return
+            except Exception as exc:  # sqlite3.DatabaseError, rosbags' errors, struct...
+                raise BagError(f"{self.path}: the bag's storage is corrupt or truncated "
+                               f"({type(exc).__name__}: {exc})") from None
+            yield item
+
     def _deserialize(self, raw: bytes, conn: object, i: int) -> object:
         try:
             return self._reader.deserialize(raw, conn.msgtype)
@@ -858,7 +872,7 @@ class Bag:
 
     def _read_entry(self, topic: str, i: int, raw: bool = False) -> object:
         e = self._index[topic][i]
-        for k, (conn, _t, data) in enumerate(self._reader.messages(
+        for k, (conn, _t, data) in enumerate(self._storage(
                 connections=[e.conn], start=e.receive_ns, stop=e.receive_ns + 1)):
             if k == e.rank:
                 return data if raw else self._deserialize(data, conn, i)
@@ -943,7 +957,7 @@ class Bag:
         if not conns:
             raise BagError(f"{self.path}: topic {topic!r} is not in the bag (topics: "
                            f"{self._topic_list()})")
-        for k, (conn, t_ns, raw) in enumerate(self._reader.messages(connections=conns)):
+        for k, (conn, t_ns, raw) in enumerate(self._storage(connections=conns)):
             yield int(t_ns), self._deserialize(raw, conn, k)
 
     # -- clouds -------------------------------------------------------------------------------

@@ -48,6 +48,7 @@ from ruamel.yaml.error import YAMLError
 from ..camera.models import DISTORTION_MODELS, CalibrationFileError, CameraModel
 from ..errors import DataMissingError
 from .atomic import atomic_write_text
+from .yamlfile import duplicate_key_problem
 
 __all__ = [
     "CalibrationFileError",
@@ -113,7 +114,11 @@ def _read_text(path: Path) -> str:
         raise CalibrationFileError(path, "", f"line {line}: not UTF-8 text") from None
 
 
-def _yaml_error(path: Path, exc: YAMLError, line_offset: int = 0) -> CalibrationFileError:
+def _yaml_error(path: Path, exc: YAMLError, text: str,
+                line_offset: int = 0) -> CalibrationFileError:
+    dup = duplicate_key_problem(text, exc, line_offset)
+    if dup is not None:  # FILE:LINE: duplicate key 'x' (first at line N)
+        return CalibrationFileError(f"{path}:{dup[0]}", "", dup[1])
     mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
     line = f"line {mark.line + 1 + line_offset}: " if mark is not None else ""
     problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
@@ -207,7 +212,7 @@ def read_camera_info(path: str | os.PathLike) -> CameraModel:
     try:
         doc = YAML(typ="safe", pure=True).load(text)
     except YAMLError as exc:
-        raise _yaml_error(p, exc) from None
+        raise _yaml_error(p, exc, text) from None
     if not isinstance(doc, Mapping):
         raise CalibrationFileError(p, "", "not a camera_info file (expected a mapping with "
                                    "image_width, image_height, camera_matrix, ...)")
@@ -317,10 +322,11 @@ def load_opencv_yaml(path: str | os.PathLike) -> dict[str, Any]:
         lines, offset = lines[1:], 1
     elif not text.strip():
         raise CalibrationFileError(p, "", "empty file")
+    body = "\n".join(lines)
     try:
-        doc = _fs_loader(offset).load("\n".join(lines))
+        doc = _fs_loader(offset).load(body)
     except YAMLError as exc:
-        raise _yaml_error(p, exc, offset) from None
+        raise _yaml_error(p, exc, body, offset) from None
     if not isinstance(doc, Mapping):
         raise CalibrationFileError(p, "", "not an OpenCV FileStorage file (expected a mapping "
                                    "of named nodes)")

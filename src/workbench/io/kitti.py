@@ -33,6 +33,7 @@ small angle between the LiDAR's z axis and the camera's -y axis (under 1 degree 
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -96,6 +97,17 @@ class KittiError(WorkbenchError):
         where = f"{self.path}:{line}" if line is not None else self.path
         what = f" ({key})" if key is not None else ""
         super().__init__(f"{where}{what}: {problem}")
+
+
+def _read_text(path: Path) -> str:
+    """The text of a KITTI calib / label file; a KittiError naming the line when it is not
+    UTF-8 (KITTI's files are ASCII)."""
+    data = path.read_bytes()
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise KittiError(path, f"not UTF-8 text (byte 0x{data[exc.start]:02x}); expected KITTI's "
+                         "ASCII text", data[: exc.start].count(b"\n") + 1) from None
 
 
 def _pad4(M: np.ndarray) -> np.ndarray:
@@ -292,7 +304,7 @@ def read_kitti_calib(path: str | os.PathLike) -> KittiCalib:
     path = Path(path)
     if not path.is_file():
         raise DataMissingError(f"{path}: KITTI calibration file missing")
-    text = path.read_text(encoding="utf-8", errors="replace")
+    text = _read_text(path)
     found: dict[str, np.ndarray] = {}
     line_of: dict[str, int] = {}
     for lineno, line in enumerate(text.splitlines(), start=1):
@@ -407,7 +419,7 @@ def read_kitti_labels(path: str | os.PathLike, calib: KittiCalib,
         raise DataMissingError(f"{path}: KITTI label file missing")
     T_lidar_rect = np.linalg.inv(calib.T_rect_lidar)
     out = []
-    text = path.read_text(encoding="utf-8", errors="replace")
+    text = _read_text(path)
     for lineno, line in enumerate(text.splitlines(), start=1):
         parts = line.split()
         if not parts:
@@ -423,6 +435,9 @@ def read_kitti_labels(path: str | os.PathLike, calib: KittiCalib,
                 raise KittiError(path, f"{text_v!r} is not a number", lineno, name) from None
         kind = parts[0]
         trunc, occ, alpha = values[0], values[1], values[2]
+        if not (math.isfinite(occ) and occ == int(occ) and -1 <= occ <= 3):
+            raise KittiError(path, f"expected an integer -1..3 (0 visible .. 3 unknown, -1 "
+                             f"DontCare), got {parts[2]!r}", lineno, "occluded")
         box2d = (values[3], values[4], values[5], values[6])
         hwl = np.array(values[7:10])
         loc = np.array(values[10:13])

@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataMissingError, ShapeError, WorkbenchError
+from .yamlfile import YamlError, decode_text, parse_yaml
 
 __all__ = ["MAP_MODES", "MapFileError", "OccupancyMap", "read_nav2_map", "read_pgm",
            "write_nav2_map", "map_image", "nav2_map_files"]
@@ -53,12 +54,15 @@ MAP_MODES = ("trinary", "scale", "raw")
 
 
 class MapFileError(WorkbenchError):
-    """A map YAML or image that cannot be read; the message names the file and the key."""
+    """A map YAML or image that cannot be read; the message names the file (and line) and
+    the key."""
 
-    def __init__(self, path: object, problem: str) -> None:
+    def __init__(self, path: object, problem: str, line: int | None = None) -> None:
         self.path = str(path)
         self.problem = problem
-        super().__init__(f"{self.path}: {problem}")
+        self.line = line
+        super().__init__(f"{self.path}:{line}: {problem}" if line is not None
+                         else f"{self.path}: {problem}")
 
 
 _PNM_TOKEN = re.compile(rb"(?:\s|#[^\n]*\n?)*([^\s#]+)")
@@ -90,8 +94,8 @@ def read_pgm(path: str | os.PathLike) -> tuple[np.ndarray, int]:
     if magic not in (b"P5", b"P2"):
         raise MapFileError(path, f"not a PGM image: magic {magic[:8]!r} (expected P5 or P2)")
     try:
-        w, h, maxval = (int(f) for f in fields[1:])
-    except ValueError:
+        w, h, maxval = (int(f.decode("ascii")) for f in fields[1:])
+    except (ValueError, UnicodeDecodeError):
         raise MapFileError(path, f"bad PGM header {b' '.join(fields)!r}") from None
     if w <= 0 or h <= 0 or not 0 < maxval < 65536:
         raise MapFileError(path, f"bad PGM size {w}x{h} or maxval {maxval}")
@@ -99,8 +103,16 @@ def read_pgm(path: str | os.PathLike) -> tuple[np.ndarray, int]:
         vals = data[pos:].split()
         if len(vals) < w * h:
             raise MapFileError(path, f"truncated data: expected {w * h} values, got {len(vals)}")
-        img = np.array([int(v) for v in vals[: w * h]], dtype=np.uint16 if maxval > 255
-                       else np.uint8).reshape(h, w)
+        try:
+            ints = [int(v.decode("ascii")) for v in vals[: w * h]]
+        except (ValueError, UnicodeDecodeError):
+            bad = next((v for v in vals[: w * h] if not v.isdigit()), vals[0])
+            raise MapFileError(path, f"bad P2 pixel value {bad[:20]!r} (expected integers 0.."
+                               f"{maxval})") from None
+        bad_v = next((v for v in ints if not 0 <= v <= maxval), None)
+        if bad_v is not None:
+            raise MapFileError(path, f"P2 pixel value {bad_v} outside 0..{maxval} (maxval)")
+        img = np.array(ints, dtype=np.uint16 if maxval > 255 else np.uint8).reshape(h, w)
         return img, maxval
     pos += 1  # the single whitespace after maxval
     dtype = np.dtype(">u2") if maxval > 255 else np.dtype(np.uint8)
@@ -268,15 +280,13 @@ def read_nav2_map(path: str | os.PathLike) -> OccupancyMap:
     MapFileError
         A missing or bad key (named), or an image that cannot be read.
     """
-    import yaml
-
     path = Path(path)
     if not path.is_file():
         raise DataMissingError(f"{path}: map YAML not found")
     try:
-        doc = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as e:
-        raise MapFileError(path, f"not valid YAML: {str(e).splitlines()[0]}") from None
+        doc = parse_yaml(decode_text(path.read_bytes(), path), path)
+    except YamlError as e:
+        raise MapFileError(path, e.problem, e.line) from None
     if not isinstance(doc, Mapping):
         raise MapFileError(path, "expected a mapping of map keys")
     image = doc.get("image")

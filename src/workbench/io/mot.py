@@ -26,6 +26,10 @@ from .atomic import atomic_write_text
 __all__ = ["MotError", "MotTable", "read_mot", "write_mot"]
 
 
+#: Frames, ids and classes must be integers below this (exact in float64 and int64).
+_MAX_INT = 2**53
+
+
 class MotError(WorkbenchError):
     """A MOT txt file that cannot be read (the message names the file and line)."""
 
@@ -154,15 +158,23 @@ class MotTable:
         )
 
 
-def read_mot(path: str | Path) -> MotTable:
+def read_mot(path: str | Path, unique_ids: bool = False) -> MotTable:
     """Read a MOT challenge txt file (7, 9 or 10 columns).
+
+    Parameters
+    ----------
+    path : str or Path
+    unique_ids : bool
+        A tracker result or ground truth: an id (other than -1) written twice in one frame is
+        an error. Detection files (``det.txt``, every id -1) leave it off.
 
     Raises
     ------
     MotError
         A missing file, a row that is not numbers, a row whose column count
-        differs from the first row's, a non-integer frame or id, a frame < 1
-        or a negative width/height; the message names the file and line.
+        differs from the first row's, a non-integer frame or id (or one beyond
+        2**53), a frame < 1, a negative width/height, or (``unique_ids``) an id
+        repeated in a frame; the message names the file and line.
     """
     path = Path(path)
     try:
@@ -173,6 +185,7 @@ def read_mot(path: str | Path) -> MotTable:
         raise MotError(f"{path}: cannot read ({exc})") from None
     rows: list[list[float]] = []
     lines: list[int] = []
+    first_line: dict[tuple[int, int], int] = {}
     ncol = None
     for lineno, raw in enumerate(text.splitlines(), start=1):
         line = raw.strip()
@@ -198,12 +211,22 @@ def read_mot(path: str | Path) -> MotTable:
             raise MotError(f"{path}:{lineno}: non-finite value in {raw!r}")
         if vals[0] != int(vals[0]) or vals[1] != int(vals[1]):
             raise MotError(f"{path}:{lineno}: frame and id must be integers, got {raw!r}")
+        if max(abs(vals[0]), abs(vals[1])) >= _MAX_INT:
+            raise MotError(f"{path}:{lineno}: frame and id must be integers below 2**53, got "
+                           f"{raw.strip()[:80]!r}")
         if vals[0] < 1:
             raise MotError(f"{path}:{lineno}: frames are 1-based, got frame {int(vals[0])}")
         if vals[4] < 0 or vals[5] < 0:
             raise MotError(f"{path}:{lineno}: negative width/height in {raw!r}")
-        if ncol == 9 and vals[7] != int(vals[7]):
+        if ncol == 9 and (vals[7] != int(vals[7]) or abs(vals[7]) >= _MAX_INT):
             raise MotError(f"{path}:{lineno}: class must be an integer, got {parts[7]!r}")
+        if unique_ids and vals[1] != -1:
+            key = (int(vals[0]), int(vals[1]))
+            if key in first_line:
+                raise MotError(f"{path}:{lineno}: frame {key[0]}: id {key[1]} appears twice "
+                               f"(first on line {first_line[key]}); a tracker result or ground "
+                               "truth has one box per id and frame")
+            first_line[key] = lineno
         rows.append(vals)
         lines.append(lineno)
     arr = np.asarray(rows, dtype=np.float64).reshape(-1, ncol or 7)

@@ -545,6 +545,7 @@ def _decode_ascii(body: bytes, header: PCDHeader, path) -> list[np.ndarray]:
             if name == _PADDING:
                 columns.append(np.zeros((n, c) if c > 1 else n, dtype=dt))
                 continue
+            _check_float_range(block, dt, tokens, nvals, pos - c, fail)
             block = block.astype(dt)
             columns.append(block if c > 1 else block[:, 0].copy())
         return columns
@@ -562,12 +563,27 @@ def _decode_ascii(body: bytes, header: PCDHeader, path) -> list[np.ndarray]:
         for k in range(c):
             col_tokens = tokens[pos + k :: nvals]
             if t == "F":
-                parts.append(_parse_floats(col_tokens, pos + k, nvals, fail).astype(dt))
+                vals = _parse_floats(col_tokens, pos + k, nvals, fail)
+                _check_float_range(vals[:, None], dt, tokens, nvals, pos + k, fail)
+                parts.append(vals.astype(dt))
             else:
                 parts.append(_parse_ints(col_tokens, dt, name, pos + k, nvals, fail))
         pos += c
         columns.append(np.stack(parts, axis=1) if c > 1 else parts[0])
     return columns
+
+
+def _check_float_range(block: np.ndarray, dt: np.dtype, tokens: list[str], nvals: int,
+                       first_col: int, fail) -> None:
+    """A finite value that would become inf in an F 4 (or F 2) field is an error."""
+    if dt == np.float64:
+        return
+    with np.errstate(over="ignore"):
+        big = np.argwhere(np.isfinite(block) & np.isinf(block.astype(dt)))
+    if big.size:
+        index = int(big[0, 0]) * nvals + first_col + int(big[0, 1])
+        raise fail(index, f"{tokens[index][:40]!r} is outside the range of F {dt.itemsize} "
+                   f"({dt})")
 
 
 def _parse_floats(tokens: list[str], first: int, stride: int, fail) -> np.ndarray:
