@@ -181,3 +181,18 @@ def test_parse_pcl_ms():
     assert parse_pcl_ms(out, "clusters") == (75.4058, 2)
     with pytest.raises(WorkbenchError):
         parse_pcl_ms(out, "points")
+
+
+def test_an_unknown_key_fails_at_run_time_unless_lenient(capsys, frame, tmp_path):
+    """`params check` reports an unknown key; a run refuses it too (exit 2, one line with the
+    suggestion); --lenient runs as the deployed node does (ignored) and warns."""
+    path = tmp_path / "typo.yaml"
+    path.write_text(PARAMS.replace("      step: 30\n", "      step: 30\n      stepp: 10\n"))
+    code, out, err = run_cli(capsys, "lidar", "--cloud", frame, "--params", path, "--json")
+    assert code == 2 and out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "stepp" in lines[0] and "step" in lines[0]
+    code, out, err = run_cli(capsys, "lidar", "--cloud", frame, "--params", path, "--json",
+                             "--lenient")
+    assert code == 0 and "warning" in err and "stepp" in err
+    assert json.loads(out)["clusters"]

@@ -19,6 +19,7 @@ import argparse
 import importlib
 import os
 import sys
+import warnings
 
 from ..errors import WorkbenchError
 from .args import add_overwrite_flags, guard_paths
@@ -65,8 +66,11 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0)
     name = args.command
     try:
-        guard_paths(args)
-        return int(args.func(args) or 0)
+        with warnings.catch_warnings():  # a warning is one line too
+            warnings.showwarning = lambda message, *_a, **_k: print(
+                f"workbench {name}: warning: {message}", file=sys.stderr)
+            guard_paths(args)
+            return int(args.func(args) or 0)
     except WorkbenchError as exc:
         print(f"workbench {name}: error: {exc}", file=sys.stderr)
         return 2

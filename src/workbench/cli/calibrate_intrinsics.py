@@ -62,6 +62,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="where to write FILE with projection_node's K and D replaced")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--lenient", action="store_true",
+                   help="ignore unknown keys of the params file with a warning, as the deployed "
+                        "nodes do (default: an unknown key is an error, as in params check)")
     p.set_defaults(func=run, _parser=p)
 
 
@@ -151,7 +154,7 @@ def write_outputs(res: IntrinsicsResult, args: argparse.Namespace, params_file=N
 
         new_params = params_file
         for ns in params_file.namespaces_with("projection_node"):  # K and D only, per namespace
-            base = params_file.node_params(ProjectionParams, ns)
+            base = params_file.node_params(ProjectionParams, ns, lenient=args.lenient)
             new_params = new_params.apply(projection_params_from_camera(res.camera, base=base), ns)
     from ..io.atomic import FileSet
     from ..io.calibration import camera_info_text, opencv_yaml_text

@@ -58,6 +58,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="image IoU threshold of a 2D match (camera detections)")
     p.add_argument("--seed", type=seed, default=0, help="seed of the simulated 2D detector")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    p.add_argument("--lenient", action="store_true",
+                   help="ignore unknown keys of the params file with a warning, as the deployed "
+                        "nodes do (default: an unknown key is an error, as in params check)")
     p.set_defaults(func=run)
 
 
@@ -100,8 +103,8 @@ def _run(args: argparse.Namespace, out: Path, progress: bool):
         data = ensure_sample(args.data, progress=progress)
     params_path = args.params or sample_params_path()
     pf = ParamsFile.load(params_path)
-    pre = pf.node_params("pcl_preprocessing_node", args.namespace)
-    clu = pf.node_params("clustering_node", args.namespace)
+    pre = pf.node_params("pcl_preprocessing_node", args.namespace, lenient=args.lenient)
+    clu = pf.node_params("clustering_node", args.namespace, lenient=args.lenient)
     rec = Recording.open(data)
 
     frames, summary = evaluate_chain(rec, pre, clu, iou_threshold=args.iou, progress=progress)
@@ -310,7 +313,7 @@ def _camera_part(rec, pf, args, progress: bool):
     if rec.n_images == 0 or not rec.has_ground_truth or "boxes_2d" not in rec.gt_entry(0):
         return None
     try:
-        v5 = pf.node_params("detectorv5_node", args.namespace)
+        v5 = pf.node_params("detectorv5_node", args.namespace, lenient=args.lenient)
         conf = float(v5.conf_thres)
     except Exception:  # a params file without the node: YOLOv5's default
         conf = 0.25
@@ -438,7 +441,7 @@ def _fusion_part(out: Path, rec, pf, frames, camera, args) -> dict:
 
     cam_frames, conf = camera
     try:
-        mp = pf.node_params("detection_matcher_node", args.namespace)
+        mp = pf.node_params("detection_matcher_node", args.namespace, lenient=args.lenient)
     except Exception:  # a params file without the node: the deployed defaults
         mp = DetectionMatcherParams()
     cam, T = recording_camera(rec)
@@ -563,15 +566,15 @@ _TRACK_KEYS = ("mota", "motp", "idf1", "idp", "idr", "hota", "deta", "assa", "fp
                "frag", "mt", "pt", "ml", "gt", "matches", "tracks", "class_kept", "class_pairs")
 
 
-def _node_params(pf, node: str, namespace):
-    """The node's params from the file, its deployed defaults when the file has no such node
-    (an entry with errors raises: one line, exit 2)."""
+def _node_params(pf, node: str, namespace, lenient: bool = False):
+    """The node's params from the file, its deployed defaults when no namespace of the file has
+    such a node (an entry with errors, or the node only in another namespace than the one read,
+    raises: one line, exit 2)."""
     from ..params.schema import schema_for
 
-    spaces = pf.namespaces_with(node)
-    if not spaces or (namespace is not None and namespace not in spaces):
+    if not pf.namespaces_with(node):
         return schema_for(node)(), "defaults"
-    return pf.node_params(node, namespace), "params file"
+    return pf.node_params(node, namespace, lenient=lenient), "params file"
 
 
 def _tracking_part(out: Path, rec, pf, frames, camera, ffs, args) -> dict:
@@ -595,7 +598,7 @@ def _tracking_part(out: Path, rec, pf, frames, camera, ffs, args) -> dict:
                          "boxes", "3d": {}}
     outputs3d = {}
     for name, node, dets, what in inputs:
-        params, src = _node_params(pf, node, args.namespace)
+        params, src = _node_params(pf, node, args.namespace, args.lenient)
         seq = runs.Sequence3D(dets, truth, name)
         entry: dict = {"node": node, "params_from": src, "input": what,
                        "params": {k: getattr(params, k) for k in keys}}
@@ -615,7 +618,7 @@ def _tracking_part(out: Path, rec, pf, frames, camera, ffs, args) -> dict:
     seq2d = outs2d = None
     if camera is not None:
         cam_frames, conf = camera
-        params, src = _node_params(pf, "tracker_2d_node", args.namespace)
+        params, src = _node_params(pf, "tracker_2d_node", args.namespace, args.lenient)
         seq2d = runs.sequence_from_recording(rec, cam_frames, "simulated", conf["simulated"])
         d2: dict = {"detector": "simulated", "conf": conf["simulated"], "iou_threshold": 0.5,
                     "node": "tracker_2d_node", "params_from": src,

@@ -71,6 +71,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=seed, default=0, help="seed of the simulated detector")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--lenient", action="store_true",
+                   help="ignore unknown keys of the params file with a warning, as the deployed "
+                        "nodes do (default: an unknown key is an error, as in params check)")
     p.set_defaults(func=run)
 
 
@@ -163,12 +166,8 @@ def _matcher_params(pf, args):
 
     from ..params.schema import DetectionMatcherParams
 
-    try:
-        mp = pf.node_params("detection_matcher_node", args.namespace)
-    except WorkbenchError:
-        if args.params is not None and "detection_matcher_node" in pf.text:
-            raise
-        mp = DetectionMatcherParams()
+    mp = (pf.node_params("detection_matcher_node", args.namespace, lenient=args.lenient)
+          if pf.namespaces_with("detection_matcher_node") else DetectionMatcherParams())
     if args.tresh is not None:
         mp = replace(mp, tresh=float(args.tresh))
     if args.only_match:
@@ -179,10 +178,10 @@ def _matcher_params(pf, args):
 def _default_conf(pf, args) -> float:
     if args.conf is not None:
         return float(args.conf)
-    try:
-        return float(pf.node_params("detectorv5_node", args.namespace).conf_thres)
-    except WorkbenchError:
+    if not pf.namespaces_with("detectorv5_node"):
         return 0.25
+    return float(pf.node_params("detectorv5_node", args.namespace,
+                                lenient=args.lenient).conf_thres)
 
 
 def _kitti_frames(root: Path, frames: list[int] | None) -> list[int]:
@@ -214,8 +213,8 @@ def run(args: argparse.Namespace) -> int:
     default_params = kitti_params_path() if args.kitti is not None else sample_params_path()
     params_path = args.params or default_params
     pf = ParamsFile.load(params_path)
-    pre = pf.node_params("pcl_preprocessing_node", args.namespace)
-    clu = pf.node_params("clustering_node", args.namespace)
+    pre = pf.node_params("pcl_preprocessing_node", args.namespace, lenient=args.lenient)
+    clu = pf.node_params("clustering_node", args.namespace, lenient=args.lenient)
     mp = _matcher_params(pf, args)
     conf = _default_conf(pf, args)
 

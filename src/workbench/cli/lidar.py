@@ -57,6 +57,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--namespace", default=None, help="robot namespace (default: the first one)")
     p.add_argument("--floor-seed", type=seed, default=0, help="seed of the floor RANSAC (default 0)")
     p.add_argument("--json", action="store_true", help="print a JSON document instead of a table")
+    p.add_argument("--lenient", action="store_true",
+                   help="ignore unknown keys of the params file with a warning, as the deployed "
+                        "nodes do (default: an unknown key is an error, as in params check)")
     p.set_defaults(func=run)
 
 
@@ -76,7 +79,7 @@ def _load(args: argparse.Namespace):
     cloud_path = _existing(args.cloud, "cloud file")
     params_path = _existing(args.params, "params file")
     try:
-        pre, clu = load_node_params(params_path, args.namespace)
+        pre, clu = load_node_params(params_path, args.namespace, lenient=args.lenient)
         cloud = read_pcd(cloud_path)
     except WorkbenchError:
         raise
@@ -114,7 +117,7 @@ def _sequence(args: argparse.Namespace) -> int:
     from ..pipeline_sequence import compare_single_frame, deployed_costmap, run_deployed_sequence
 
     params_path = _existing(args.params, "params file")
-    pre, clu = load_node_params(params_path, args.namespace)
+    pre, clu = load_node_params(params_path, args.namespace, lenient=args.lenient)
     rec = Recording.open(args.recording)
     poses = read_poses(_existing(args.poses, "poses file")) if args.poses else rec.poses
     if poses is None:
