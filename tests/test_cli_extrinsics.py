@@ -102,3 +102,52 @@ def test_cli_errors(tmp_path, capsys):
     assert main(args) == 2
     assert main(["calibrate", "extrinsics", "--method", "refine", "--kitti", str(tmp_path),
                  "--frames", "1", "--init", "1 2 3"]) == 2
+
+
+def _far_pairs(tmp_path):
+    """Pairs 30-40 m away with 0.5 px noise: they fix the rotation, not the translation."""
+    rng = np.random.default_rng(5)
+    cam, T = _camera(), _truth()
+    uv_true = np.column_stack([rng.uniform(20, 620, 12), rng.uniform(20, 460, 12)])
+    pc = cam.unproject(uv_true) * rng.uniform(30.0, 40.0, 12)[:, None]
+    pl = (pc - T[:3, 3]) @ T[:3, :3]
+    uv = cam.project(pc)[0] + rng.normal(0, 0.5, (12, 2))
+    f = tmp_path / "far.csv"
+    f.write_text("u,v,x,y,z\n" + "\n".join(",".join(f"{v:.9f}" for v in [*a, *b])
+                                           for a, b in zip(uv, pl, strict=True)))
+    cam_file = tmp_path / "cam.yaml"
+    write_camera_info(cam_file, cam)
+    return f, cam_file
+
+
+def test_cli_poorly_constrained_exits_1_and_exports_nothing(tmp_path, capsys):
+    f, cam = _far_pairs(tmp_path)
+    out_dir = tmp_path / "calibration"
+    args = ["calibrate", "extrinsics", "--method", "points", "--pairs", str(f), "--camera",
+            str(cam), "--json", "--out", str(out_dir)]
+    assert main(args) == 1
+    cap = capsys.readouterr()
+    out = json.loads(cap.out)
+    assert out["poorly_constrained"] and not out["exported"]
+    assert all(a.startswith("trans_") for a in out["poorly_constrained"])
+    assert "poorly constrained: nothing exported" in cap.err
+    assert "at several distances" in cap.err  # what data would fix it
+    assert not out_dir.exists() or not any(out_dir.iterdir())
+    assert main(args + ["--force"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["exported"] and (out_dir / "lidar_camera.yaml").exists()
+
+
+def test_cli_binary_pairs_file_is_one_line_error(tmp_path, capsys):
+    f = tmp_path / "pairs.csv"
+    f.write_bytes(bytes(range(256)) * 8)
+    cam = tmp_path / "cam.yaml"
+    write_camera_info(cam, _camera())
+    assert main(["calibrate", "extrinsics", "--method", "points", "--pairs", str(f), "--camera",
+                 str(cam), "--no-export"]) == 2
+    err = capsys.readouterr().err
+    assert "not a text file" in err and len(err.strip().splitlines()) == 1
+    from workbench.io.extrinsics import ExtrinsicsFileError
+
+    with pytest.raises(ExtrinsicsFileError, match="u,v,x,y,z"):
+        read_correspondences(f)

@@ -188,13 +188,17 @@ def test_cli_refine_on_the_recording_folder(recording, capsys):
     init = " ".join(f"{v:.12g}" for v in T0[:3].ravel())
     rc = main(["calibrate", "extrinsics", "--method", "refine", str(recording), "--init", init,
                "--json", "--no-export", "--bootstrap", "2", "--colour-edges",
-               "--across-weight", "1", "--intensity-factor", "6"])
-    assert rc == 0
+               "--across-weight", "1", "--intensity-factor", "6", "--nid-weight", "0",
+               "--quiet"])
+    # the verdict (exit 1 when an axis is poorly constrained) follows the uncertainty; this
+    # test checks the estimate: the generated room's intensity has no texture (no NID term)
+    assert rc in (0, 1)
     out = json.loads(capsys.readouterr().out)
     rot, trans, _ = transform_error(np.array(out["T_cam_lidar"]), T_true)
     rot0, trans0, _ = transform_error(T0, T_true)
     assert rot < rot0 / 2, (rot0, rot)
     assert len(out["frames"]) == 3 and out["ms_per_frame"] > 0
+    assert (rc == 1) == bool(out["poorly_constrained"]) and not out["exported"]
 
 
 def test_textured_lidar_intensity_follows_the_camera_albedo():
