@@ -320,3 +320,50 @@ def test_not_onnx_and_bad_input(tmp_path):
     # grey and BGRA images are accepted
     assert len(det.detect(np.zeros((128, 192), np.uint8))) == 2
     assert len(det.detect(np.zeros((128, 192, 4), np.uint8))) == 2
+
+
+# ------------------------------------------------------- outputs that cannot be the layout
+def test_yolox_outputs_read_as_nanodet_are_an_error_naming_yolox(tmp_path):
+    """A (1, A, 5 + C) YOLOX output also fits NanoDet's concatenated shape (1, A, C' + 32):
+    decoded as NanoDet, the box columns became class scores up to 3.6."""
+    out = _yolox_output(256, 384)
+    out[0, :, 2:4] = 1.5  # log(w / stride): box columns above 1
+    out = np.concatenate([out, np.zeros((1, out.shape[1], 32), np.float32)], axis=2)
+    path = make_model(tmp_path / "yx.onnx", [("output", out)], (1, 3, 256, 384))
+    assert Detector(path).layout == "yolox"
+    det = Detector(path, layout="nanodet")
+    with pytest.raises(LayoutError, match=r"yx\.onnx: outputs do not look like layout "
+                                          r"'nanodet': its class scores range over \[.*\], "
+                                          r"expected probabilities in \[0, 1\]; the output "
+                                          r"shapes fit layout 'yolox'"):
+        det.detect(blank(64, 192))
+
+
+def test_scores_that_are_not_probabilities_in_the_recognised_layout(tmp_path):
+    """A YOLOv8 export without its sigmoid: logits up to 5 are not scores."""
+    out = np.zeros((1, 6, cells(320, 320)), np.float32)
+    out[0, :4] = [[100], [120], [40], [60]]
+    out[0, 4:] = np.linspace(-3, 5, cells(320, 320))
+    path = make_model(tmp_path / "logits.onnx", [("output0", out)], (1, 3, 320, 320))
+    det = Detector(path)
+    assert det.layout == "yolov8"
+    with pytest.raises(LayoutError, match=r"'yolov8': its class scores \(rows 4\.\.\) range "
+                                          r"over \[-3, 5\].*scores are not probabilities"):
+        det.detect(blank(32, 32))
+    out[0, 4:] = np.clip(out[0, 4:], 0.0, 1.0 + 0.005)  # within the tolerance: fine
+    path = make_model(tmp_path / "ok.onnx", [("output0", out)], (1, 3, 320, 320))
+    assert len(Detector(path).detect(blank(32, 32))) >= 1
+
+
+def test_input_size_on_static_axes(tmp_path):
+    """--input-size was silently ignored on a model with a fixed input."""
+    path = make_model(tmp_path / "v8.onnx", [("output0", _v8_output(256, 384))], (1, 3, 256, 384))
+    with pytest.raises(ModelError, match=r"v8\.onnx: input size 320x320 .* asked, but the "
+                                         r"model's input 'images' is fixed at 256x384"):
+        Detector(path, input_size=(320, 320))
+    assert Detector(path, input_size=(256, 384)).input_hw == (256, 384)  # the fixed size: fine
+    # one static axis: the other may be chosen
+    path = make_model(tmp_path / "h.onnx", [("output0", _v8_output(256, 384))], (1, 3, 256, "w"))
+    assert Detector(path, input_size=(256, 384)).input_hw == (256, 384)
+    with pytest.raises(ModelError, match=r"fixed at 256xany"):
+        Detector(path, input_size=(320, 384))

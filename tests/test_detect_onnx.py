@@ -8,7 +8,7 @@ import itertools
 import numpy as np
 import pytest
 
-from workbench import Detections2D, ShapeError
+from workbench import Detections2D, ShapeError, WorkbenchError
 from workbench.detect import (
     ClassNamesError,
     Detector,
@@ -359,3 +359,19 @@ def test_detection_msgs_round_trip():
     idx = to_detection_msgs(d, class_id="index")
     assert idx["detections"][1]["results"][0]["hypothesis"]["class_id"] == "0"
     assert from_detection_msgs(idx).class_ids.tolist() == [1, 0]
+
+
+def test_yolox_nano_with_the_nanodet_layout_is_an_error(shared_file):
+    """It gave 300 boxes with scores up to 3.61 (YOLOX box columns read as class scores)."""
+    model = shared_file("detectors/yolox_nano.onnx")
+    det = Detector(model, layout="nanodet")
+    with pytest.raises(WorkbenchError, match=r"outputs do not look like layout 'nanodet'.*"
+                                             r"the output shapes fit layout 'yolox'"):
+        det.detect(read_image(shared_file("detectors/dog.jpg")))
+
+
+def test_input_size_on_a_static_model(shared_file):
+    model = shared_file("detectors/yolox_nano.onnx")
+    with pytest.raises(WorkbenchError, match=r"fixed at 416x416"):
+        Detector(model, input_size=(320, 320))
+    assert Detector(model, input_size=(416, 416)).input_hw == (416, 416)

@@ -56,6 +56,7 @@ __all__ = [
     "Candidates",
     "LayoutError",
     "LayoutInfo",
+    "SCORE_TOLERANCE",
     "decode",
     "detect_layout",
     "grid_cells",
@@ -273,6 +274,24 @@ def _pick(scores: np.ndarray, conf: float) -> np.ndarray:
     return np.flatnonzero(scores > conf)
 
 
+#: How far outside [0, 1] a decoded score or class probability may be (float16 rounding).
+SCORE_TOLERANCE = 0.01
+
+
+def _check_probabilities(name: str, what: str, *arrays: np.ndarray) -> None:
+    """Scores / class probabilities of every layout are sigmoids or softmaxes in [0, 1]; a
+    value far outside means the outputs are not in this layout (box coordinates or logits
+    read as scores)."""
+    for a in arrays:
+        if a.size == 0:
+            continue
+        lo, hi = float(np.min(a)), float(np.max(a))
+        if hi > 1.0 + SCORE_TOLERANCE or lo < -SCORE_TOLERANCE:
+            raise LayoutError(
+                f"outputs do not look like layout {name!r}: its {what} range over "
+                f"[{lo:.4g}, {hi:.4g}], expected probabilities in [0, 1]")
+
+
 def decode(
     info: LayoutInfo,
     outputs: list[np.ndarray],
@@ -286,6 +305,12 @@ def decode(
 
     A box is a candidate when its score is strictly greater than ``conf``;
     each box keeps its best class only.
+
+    Raises
+    ------
+    LayoutError
+        Scores or class probabilities outside [0, 1] (beyond :data:`SCORE_TOLERANCE`): the
+        outputs are not in this layout (e.g. a YOLOX model decoded as NanoDet).
     """
     name = info.name
     if name == "yolov5":
@@ -293,6 +318,7 @@ def decode(
         obj = out[:, 4]
         idx = _pick(obj, conf)
         cls = out[idx, 5:]
+        _check_probabilities(name, "objectness and class scores (columns 4, 5...)", obj, cls)
         best = cls.argmax(axis=1)
         scores = obj[idx] * cls[np.arange(len(idx)), best]
         keep = scores > conf
@@ -303,6 +329,7 @@ def decode(
         c = int(info.num_classes)
         cls = out[4 : 4 + c]
         scores = cls.max(axis=0)
+        _check_probabilities(name, "class scores (rows 4..)", scores)
         idx = _pick(scores, conf)
         best = cls[:, idx].argmax(axis=0)
         coeffs = out[4 + c :, idx].T.astype(np.float32) if name == "yolov8-seg" else None
@@ -311,6 +338,7 @@ def decode(
         )
     if name == "end2end":
         out = outputs[info.order[0]][0]
+        _check_probabilities(name, "scores (column 4)", out[:, 4])
         idx = _pick(out[:, 4], conf)
         rows = out[idx].astype(np.float64)
         xyxy = np.concatenate(
@@ -326,6 +354,8 @@ def decode(
         # with obj > conf can pass, and the class maximum is taken on those alone
         idx = _pick(out[:, 4], conf)
         cls = out[idx, 5:]
+        _check_probabilities(name, "objectness and class scores (columns 4, 5...)",
+                             out[:, 4], cls)
         best = cls.argmax(axis=1)
         scores = out[idx, 4] * cls[np.arange(len(idx)), best]
         keep = scores > conf
@@ -340,6 +370,7 @@ def decode(
         boxes = outputs[info.order[0]][0][:, 0, :]
         confs = outputs[info.order[1]][0]
         scores = confs.max(axis=1)
+        _check_probabilities(name, "class confidences", scores)
         idx = _pick(scores, conf)
         h, w = input_hw
         xyxy = boxes[idx].astype(np.float64) * np.array([w, h, w, h], dtype=np.float64)
@@ -363,6 +394,7 @@ def decode(
         if len(grid) != len(cls):
             raise LayoutError(f"nanodet: {len(cls)} rows but the priors number {len(grid)}")
         scores = cls.max(axis=1)
+        _check_probabilities(name, "class scores", scores)
         idx = _pick(scores, conf)
         logits = reg[idx].reshape(len(idx), 4, nbins).astype(np.float64)
         logits -= logits.max(axis=2, keepdims=True)

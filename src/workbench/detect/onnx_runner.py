@@ -216,7 +216,7 @@ class Detector:
     input_size : (int, int), optional
         ``(height, width)`` fed to a model whose input axes are dynamic
         (default the ``imgsz`` metadata of ultralytics exports, else 640x640);
-        ignored for static axes.
+        for static axes it must equal the model's fixed size (else a ModelError).
     threads : int, optional
         onnxruntime intra-op threads (default ``os.cpu_count()``).
     reg_max : int
@@ -288,8 +288,17 @@ class Detector:
             )
         default_hw = _meta_imgsz(meta) or (640, 640)
         req = tuple(int(v) for v in input_size) if input_size is not None else default_hw
-        h = shape[2] if isinstance(shape[2], int) and shape[2] > 0 else req[0]
-        w = shape[3] if isinstance(shape[3], int) and shape[3] > 0 else req[1]
+        fixed = [d if isinstance(d, int) and d > 0 else None for d in shape[2:4]]
+        if input_size is not None and any(
+                f is not None and f != r for f, r in zip(fixed, req, strict=True)):
+            size = "x".join(str(f) if f is not None else "any" for f in fixed)
+            raise ModelError(
+                f"{self.model_path}: input size {req[0]}x{req[1]} (input_size, --input-size "
+                f"HxW) asked, but the model's input {inp.name!r} is fixed at {size} (static "
+                "axes); leave it out or give the fixed size"
+            )
+        h = fixed[0] if fixed[0] is not None else req[0]
+        w = fixed[1] if fixed[1] is not None else req[1]
         self.input_hw = (int(h), int(w))
         self.dynamic_input = not all(isinstance(d, int) and d > 0 for d in shape[1:])
         self.output_names = [o.name for o in self.session.get_outputs()]
@@ -326,6 +335,20 @@ class Detector:
         self._gain = (1.0 / std)[:, None, None]
         self._bias = (-np.asarray(pp.mean, dtype=np.float32) / std)[:, None, None]
         self._identity = bool(np.all(self._gain == 1) and np.all(self._bias == 0))
+
+    def _other_layout(self, shapes: list[tuple]) -> str:
+        """What the output shapes say when the chosen layout decodes to nonsense."""
+        try:
+            found = detect_layout(shapes, self.input_hw, None, self.reg_max).name
+        except LayoutError:
+            found = None
+        if found is None:
+            return "; no layout is recognised from the output shapes alone"
+        if found == self.layout:
+            return (f"; the output shapes are those of layout {found!r}, so the model's "
+                    "scores are not probabilities (an export without the final sigmoid?)")
+        return (f"; the output shapes fit layout {found!r} (layout={found!r}, --layout "
+                f"{found})")
 
     # ------------------------------------------------------------------ set-up helpers
     def _names(self, names, meta: dict) -> tuple[str, ...]:
@@ -453,8 +476,11 @@ class Detector:
                 )
         else:
             info = self.info
-        cand = decode(info, outputs, self.input_hw, self.conf, self._grids, self.reg_max,
-                      self.center_offset)  # fmt: skip
+        try:
+            cand = decode(info, outputs, self.input_hw, self.conf, self._grids, self.reg_max,
+                          self.center_offset)  # fmt: skip
+        except LayoutError as exc:
+            raise LayoutError(f"{self.model_path}: {exc}{self._other_layout(shapes)}") from None
         if cand.needs_nms:
             keep = nms(cand.xyxy, cand.scores, self.iou,
                        None if self.agnostic else cand.class_ids, self.max_det)  # fmt: skip
