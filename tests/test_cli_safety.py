@@ -335,3 +335,82 @@ def test_every_command_refuses_an_output_that_is_one_of_its_inputs(tmp_path, cap
         assert rc == 2, (name, err)
         assert len(err.strip().splitlines()) == 1 and "input" in err, (name, err)
         assert (digest(victim) if victim.is_file() else tree(victim)) == before, name
+
+
+# ------------------------------------------------------------------ one line, never a traceback
+def _blocked_outputs(tmp_path: Path) -> list[tuple[str, list[str]]]:
+    """(name, argv) of every command writing where it cannot: under a file, in a missing
+    folder, onto a folder."""
+    det = tmp_path / "det.txt"
+    det.write_text(MOT_ROWS)
+    blocker = tmp_path / "blocker"
+    blocker.write_text("a file where a folder should be")
+    adir = tmp_path / "adir"
+    adir.mkdir(exist_ok=True)
+    img = tmp_path / "img.jpg"
+    img.write_bytes(b"\xff\xd8 not read")
+    model = tmp_path / "m.onnx"
+    model.write_bytes(b"not read")
+    cloud = tmp_path / "c.pcd"
+    cloud.write_bytes(b"not read")
+    cases = []
+    for where, out in (("under a file", blocker / "x.out"), ("missing folder",
+                                                           tmp_path / "no" / "x.out"),
+                       ("a folder", adir)):
+        cases += [
+            (f"track, {where}", ["track", "--det", str(det), "--out", str(out)]),
+            (f"detect --mot, {where}", ["detect", "--model", str(model), str(img), "--mot",
+                                        str(out)]),
+            (f"tabletop --out, {where}", ["tabletop", "--cloud", str(cloud), "--model",
+                                          str(model), "--out", str(out)]),
+            (f"tabletop --train --model, {where}", ["tabletop", "--train", "5", "--model",
+                                                    str(out)]),
+            (f"bench --out, {where}", ["bench", "fusion", "--out", str(out)]),
+            (f"calibrate intrinsics --opencv, {where}", ["calibrate", "intrinsics", "--images",
+                                                         str(img), "--board", "chessboard:9x6",
+                                                         "--square", "0.025", "--opencv",
+                                                         str(out)]),
+        ]
+    for where, out in (("a file", blocker), ("under a file", blocker / "sub")):
+        cases += [(f"sim, {where}", ["sim", "--frames", "1", "--out", str(out), "--quiet"]),
+                  (f"demo, {where}", ["demo", "--data", str(tmp_path / "none"), "--out",
+                                      str(out), "--no-progress"])]
+    return cases
+
+
+def test_every_unwritable_output_is_one_line_before_any_work(tmp_path, capsys):
+    for name, argv in _blocked_outputs(tmp_path):
+        before = tree(tmp_path)
+        rc = main(argv)
+        err = capsys.readouterr().err.strip().splitlines()
+        assert rc == 2, (name, err)
+        assert len(err) == 1 and err[0].startswith("workbench "), (name, err)
+        assert tree(tmp_path) == before, name  # nothing written, nothing generated
+        assert not (tmp_path / "none").exists(), name
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["sim", "--seed", "-1", "--out", "x"], "argument --seed: expected a seed in [0, 4294967295]"),
+    (["sim", "--frames", "99999999999", "--out", "x"], "argument --frames: expected at most"),
+    (["fuse", "--data", "x", "--frames", "0-99999999999"], "--frames: range 0-99999999999"),
+    (["demo", "--iou", "-1"], "argument --iou: expected an IoU in (0, 1]"),
+    (["demo", "--iou", "0"], "argument --iou: expected an IoU in (0, 1]"),
+    (["fuse", "--data", "x", "--conf", "nan"], "argument --conf: expected a finite number"),
+    (["fuse", "--data", "x", "--conf", "2"], "argument --conf: expected a value in [0, 1]"),
+    (["track", "--det", "d.txt", "--out", "r.txt", "--tracker", "deepsort", "--n-init", "0"],
+     "argument --n-init: expected an integer >= 1"),
+    (["bench", "lidar", "--repeat", "0"], "argument --repeat: expected an integer >= 1"),
+])  # fmt: skip
+def test_bad_numbers_are_one_line_at_the_parser(tmp_path, monkeypatch, capsys, argv, needle):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0], err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_binary_file_where_text_is_expected_is_one_line(tmp_path, capsys):
+    det = tmp_path / "det.txt"
+    det.write_bytes(bytes(range(256)) * 8)
+    assert main(["track", "--det", str(det), "--out", str(tmp_path / "r.txt")]) == 2
+    one_error_line(capsys, "workbench track: error:")

@@ -157,8 +157,13 @@ def check_output_file(path: str | os.PathLike, *, overwrite: bool,
     """
     check_not_input(path, inputs, flag)
     p = Path(path)
-    if os.path.isdir(real_target(p)):
+    target = real_target(p)
+    if os.path.isdir(target):
         raise OutputError(f"{flag} {path}: is a folder; expected a file name")
+    folder = os.path.dirname(target)
+    if not os.path.isdir(folder):  # said before the work, not after it
+        what = "is a file, not a folder" if os.path.lexists(folder) else "does not exist"
+        raise OutputError(f"{flag} {path}: the folder {folder} {what}")
     if os.path.lexists(p) and not overwrite:
         raise OutputError(f"{flag} {path}: exists; use --overwrite to replace it")
     return p
