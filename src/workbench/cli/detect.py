@@ -158,7 +158,7 @@ def run(args: argparse.Namespace) -> int:
     if args.draw is not None:  # every drawn file checked before the first is written
         for name in drawn:
             check_output_file(args.draw / name, overwrite=args.overwrite, inputs=inputs,
-                              flag="--draw")
+                              flag="--draw", makes_folder=True)
     if args.mot is not None:
         check_output_file(args.mot, overwrite=args.overwrite, inputs=inputs, flag="--mot")
     det = Detector(

@@ -149,11 +149,12 @@ def check_not_input(path: str | os.PathLike, inputs: Iterable[tuple[str, str | o
 
 def check_output_file(path: str | os.PathLike, *, overwrite: bool,
                       inputs: Iterable[tuple[str, str | os.PathLike]] = (),
-                      flag: str = "output") -> Path:
+                      flag: str = "output", makes_folder: bool = False) -> Path:
     """Check that ``path`` may be written as a file; return it.
 
     Refused: an input of the command (:func:`check_not_input`), a folder, an existing file
-    without ``overwrite``.
+    without ``overwrite``, a file whose folder is missing (unless ``makes_folder``: the command
+    creates it) or is a file.
     """
     check_not_input(path, inputs, flag)
     p = Path(path)
@@ -161,6 +162,8 @@ def check_output_file(path: str | os.PathLike, *, overwrite: bool,
     if os.path.isdir(target):
         raise OutputError(f"{flag} {path}: is a folder; expected a file name")
     folder = os.path.dirname(target)
+    while makes_folder and not os.path.lexists(folder):  # the first folder that exists
+        folder = os.path.dirname(folder)
     if not os.path.isdir(folder):  # said before the work, not after it
         what = "is a file, not a folder" if os.path.lexists(folder) else "does not exist"
         raise OutputError(f"{flag} {path}: the folder {folder} {what}")

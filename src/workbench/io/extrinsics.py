@@ -189,7 +189,8 @@ def export_extrinsics(result, folder: str | os.PathLike = "calibration", *,
              "urdf": (out / f"{name}_joint.urdf", urdf_joint(result.T_cam_lidar, parent, child))}
     inputs = list(inputs)
     for path, _ in files.values():
-        check_output_file(path, overwrite=overwrite, inputs=inputs, flag="--out")
+        check_output_file(path, overwrite=overwrite, inputs=inputs, flag="--out",
+                          makes_folder=True)
     out.mkdir(parents=True, exist_ok=True)
     with FileSet() as fs:
         for path, text in files.values():
