@@ -828,3 +828,17 @@ def test_storage_error_while_reading_is_a_bag_error(tmp_path, monkeypatch):
         with pytest.raises(BagError, match=r"b: the bag's storage is corrupt or truncated "
                                            r"\(DatabaseError: database disk image"):
             list(bag.messages("/pts"))
+
+
+@pytest.mark.parametrize("count", [".nan", "inf", "-3", "2.5"])
+def test_bad_message_count_in_metadata_is_a_bag_error(tmp_path, count):
+    """int(nan) of a topic's metadata.yaml message_count was a bare ValueError."""
+    path = _clouds_bag(tmp_path / "b", "sqlite3", n=2)
+    meta = path / "metadata.yaml"
+    text = meta.read_text()
+    at = text.index("topics_with_message_count")
+    meta.write_text(text[:at] + text[at:].replace("message_count: 2", f"message_count: {count}",
+                                                  1))
+    with pytest.raises(BagError, match=r"b: topic /pts: message count .* \(metadata\.yaml "
+                                       r"message_count\) is not an integer >= 0"):
+        Bag.open(path)

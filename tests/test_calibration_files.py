@@ -384,3 +384,18 @@ def test_duplicate_key_in_opencv_yaml_names_both_lines(tmp_path):
     with pytest.raises(CalibrationFileError,
                        match=r"x\.yml:18: duplicate key 'image_height' \(first at line 4\)"):
         read_opencv_yaml(path)
+
+
+@pytest.mark.parametrize(("dt", "value"), [("f", "1e308"), ("u", "300"), ("i", ".nan"),
+                                           ("u", "-1"), ("s", "1.5")])
+def test_opencv_matrix_value_that_does_not_fit_its_dt(tmp_path, dt, value):
+    """float -> dt casts wrapped or overflowed silently (a RuntimeWarning at most)."""
+    path = tmp_path / "x.yml"
+    path.write_text(OPENCV_YAML + f"extra: !!opencv-matrix\n   rows: 1\n   cols: 2\n   dt: {dt}\n"
+                    f"   data: [ 1, {value} ]\n")
+    with pytest.raises(CalibrationFileError, match=rf"x\.yml: extra\.data: value .* does not "
+                                                   rf"fit dt '{dt}' .*\(line 18\)"):
+        load_opencv_yaml(path)
+    path.write_text(OPENCV_YAML + "extra: !!opencv-matrix\n   rows: 1\n   cols: 2\n   dt: f\n"
+                    "   data: [ .nan, -.inf ]\n")  # NaN and inf are float values
+    assert np.isnan(load_opencv_yaml(path)["extra"][0, 0])

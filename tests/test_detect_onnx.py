@@ -330,6 +330,17 @@ def test_read_class_names_forms(tmp_path):
         read_class_names(tmp_path / "none.names")
 
 
+def test_class_names_yaml_with_an_id_twice(tmp_path):
+    """PyYAML kept the last of two names of one id; now both lines are named."""
+    path = tmp_path / "data.yaml"
+    path.write_text("names:\n  0: cat\n  1: dog\n  0: bird\n")
+    with pytest.raises(ClassNamesError,
+                       match=r"data\.yaml:4: duplicate key '0' \(first at line 2\)"):
+        read_class_names(path)
+    path.write_text("names: [yes, no, on]\n")  # YAML 1.2: words, not booleans
+    assert read_class_names(path) == ("yes", "no", "on")
+
+
 def test_coco_names_file(shared_file):
     names = read_class_names(shared_file("detectors/coco.names"))
     assert len(names) == 80 and names[0] == "person" and names[16] == "dog"

@@ -95,7 +95,7 @@ def fuzz_counts(request):
         return
     lines = ["", "fuzz counts (inputs / parsed / rejected / other):"]
     for name, c in counts.items():
-        lines.append(f"  {name:<16} {c['inputs']:>5} {c['parsed']:>7} {c['rejected']:>9} "
+        lines.append(f"  {name:<20} {c['inputs']:>5} {c['parsed']:>7} {c['rejected']:>9} "
                      f"{c['other']:>6}")
     text = "\n".join(lines)
     capture = request.config.pluginmanager.getplugin("capturemanager")
@@ -106,7 +106,7 @@ def fuzz_counts(request):
         print(text)
 
 
-def run_fuzz(reader: Reader, folder: Path, counts: dict) -> None:
+def run_fuzz(reader: Reader, folder: Path, counts: dict, n: int = N_MUTANTS) -> None:
     rng = np.random.default_rng(zlib.crc32(reader.name.encode()))
     seeds = reader.seeds(folder / "seeds")
     for seed in seeds:  # every seed parses: else the fuzzing starts from a broken file
@@ -114,7 +114,7 @@ def run_fuzz(reader: Reader, folder: Path, counts: dict) -> None:
         reader.read(work)
     c = {"inputs": 0, "parsed": 0, "rejected": 0, "other": 0}
     failures = []
-    for i in range(N_MUTANTS):
+    for i in range(n):
         s = int(rng.integers(0, len(seeds)))
         files = dict(seeds[s])
         names = [t for t in (reader.targets or tuple(files)) if t in files]
@@ -134,7 +134,7 @@ def run_fuzz(reader: Reader, folder: Path, counts: dict) -> None:
         else:
             c["parsed"] += 1
     counts[reader.name] = c
-    assert not failures, (f"{reader.name}: {len(failures)} of {N_MUTANTS} mutants raised "
+    assert not failures, (f"{reader.name}: {len(failures)} of {n} mutants raised "
                           "something other than a WorkbenchError:\n" + "\n".join(failures[:40]))
 
 
@@ -413,6 +413,21 @@ def _read_color(work: Path) -> object:
     return read_color_config(work / "ranges.yaml", labels if labels.exists() else None)
 
 
+NAMES_YAML = b"""path: data
+nc: 3
+names:
+  0: person
+  1: bicycle
+  2: car
+"""
+
+
+def _read_class_names(work: Path) -> object:
+    from workbench.detect import read_class_names
+
+    return read_class_names(next(p for p in work.iterdir() if p.stem == "names"))
+
+
 # -------------------------------------------------------------- ONNX: small models built here
 
 
@@ -548,7 +563,9 @@ def _read_bag(work: Path) -> object:
 
 
 def _bag_targets() -> tuple[str, ...]:
-    return ("bag/sqlite3.db3", "bag/mcap.mcap")
+    # the storage file twice: mostly its bytes, sometimes rosbags' metadata.yaml
+    return ("bag/sqlite3.db3", "bag/mcap.mcap", "bag/sqlite3.db3", "bag/mcap.mcap",
+            "bag/metadata.yaml")
 
 
 # ------------------------------------------------------------------------------ the readers
@@ -576,6 +593,8 @@ READERS = [
            _read_pick),
     Reader("color_config", _literal({"ranges.yaml": COLOR_RANGES, "labels.yaml": COLOR_LABELS},
                                     {"ranges.yaml": COLOR_RANGES}), _read_color),
+    Reader("class_names", _literal({"names.yaml": NAMES_YAML},
+                                   {"names.names": b"person\nbicycle\ncar\n"}), _read_class_names),
     Reader("onnx", _onnx_seeds, _read_onnx),
     Reader("bag", _bag_seeds, _read_bag, targets=_bag_targets()),
 ]
@@ -584,6 +603,26 @@ READERS = [
 @pytest.mark.parametrize("reader", READERS, ids=[r.name for r in READERS])
 def test_fuzz_reader(reader: Reader, tmp_path: Path, fuzz_counts: dict) -> None:
     run_fuzz(reader, tmp_path, fuzz_counts)
+
+
+#: Real files of ../shared/data as extra seeds: (reader, seed files {name: shared path}).
+SHARED_SEEDS = [
+    ("pcd", {"c.pcd": "pcl/bunny.pcd"}),
+    ("kitti_calib", {"calib.txt": "kitti/training/calib/000001.txt"}),
+    ("kitti_labels", {"label.txt": "kitti/training/label_2/000001.txt"}),
+    ("mot", {"m.txt": "mot/gt/TUD-Campus/test.txt"}),
+    ("opencv_yaml", {"c.yaml": "opencv_calib/chessboard/left_intrinsics.yml"}),
+]
+
+
+@pytest.mark.parametrize("name, files", SHARED_SEEDS, ids=[n for n, _ in SHARED_SEEDS])
+def test_fuzz_reader_on_real_files(name: str, files: dict[str, str], shared_file,
+                                   tmp_path: Path, fuzz_counts: dict) -> None:
+    """The same mutations of real public files (skipped when ../shared/data lacks them)."""
+    base = next(r for r in READERS if r.name == name)
+    seed = {k: shared_file(v).read_bytes() for k, v in files.items()}
+    reader = Reader(f"{name} (real)", lambda folder: [seed], base.read)
+    run_fuzz(reader, tmp_path, fuzz_counts, n=N_MUTANTS // 2)
 
 
 def test_mutations_are_seeded_and_varied() -> None:

@@ -12,6 +12,7 @@ import ast
 from pathlib import Path
 
 from ..errors import WorkbenchError
+from ..io.yamlfile import YamlError, parse_yaml
 
 __all__ = ["ClassNamesError", "parse_names_value", "read_class_names"]
 
@@ -76,12 +77,10 @@ def read_class_names(path: str | Path) -> tuple[str, ...]:
     except (OSError, UnicodeDecodeError) as exc:
         raise ClassNamesError(f"{path}: cannot read class names ({exc})") from None
     if path.suffix.lower() in (".yaml", ".yml"):
-        import yaml
-
-        try:
-            obj = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise ClassNamesError(f"{path}: not valid YAML ({exc})") from None
+        try:  # the workbench's one YAML loader: a duplicate id names both lines
+            obj = parse_yaml(text, path)
+        except YamlError as exc:
+            raise ClassNamesError(str(exc)) from None
         names = _from_obj(obj, str(path))
     else:
         lines = [ln.strip() for ln in text.splitlines()]

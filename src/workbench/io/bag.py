@@ -38,6 +38,7 @@ with the leftovers listed.
 
 from __future__ import annotations
 
+import numbers
 import os
 import warnings
 from collections import defaultdict
@@ -768,7 +769,12 @@ class Bag:
                 raise BagError(f"{path}: topic {c.topic} has two types, {topics[c.topic]} and "
                                f"{c.msgtype}")
             topics[c.topic] = c.msgtype
-            counts[c.topic] += int(c.msgcount)
+            n = c.msgcount
+            if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 0:
+                reader.close()
+                raise BagError(f"{path}: topic {c.topic}: message count {n!r} (metadata.yaml "
+                               "message_count) is not an integer >= 0")
+            counts[c.topic] += int(n)
         bag = cls(path, reader, dict(sorted(topics.items())), dict(counts), stamps)
         try:
             bag.cloud_topic = bag._choose(cloud_topic, CLOUD_TYPES, "cloud_topic")

@@ -276,7 +276,19 @@ def _fs_matrix(path: Path, key: str, node: _OpenCVMatrix) -> np.ndarray:
         dims = " * ".join(map(str, shape)) + (f" * {channels} channels" if channels > 1 else "")
         raise CalibrationFileError(path, f"{key}.data", f"{dims} = {n} values expected, data "
                                    f"holds {len(data)} (line {node.line})")
-    arr = np.asarray(data, dtype=np.float64).astype(_DT[match.group(2)])
+    values = np.asarray(data, dtype=np.float64)
+    dtype = np.dtype(_DT[match.group(2)])
+    with np.errstate(over="ignore", invalid="ignore"):
+        arr = values.astype(dtype)
+    if dtype.kind == "f":
+        bad = np.isfinite(values) & ~np.isfinite(arr)
+    else:
+        info = np.iinfo(dtype)
+        bad = ~((values == np.round(values)) & (values >= info.min) & (values <= info.max))
+    if bad.any():
+        v = values[np.flatnonzero(bad)[0]]
+        raise CalibrationFileError(path, f"{key}.data", f"value {v!r} does not fit dt "
+                                   f"{dt!r} ({dtype}) (line {node.line})")
     return arr.reshape([*shape, channels] if channels > 1 else shape)
 
 
