@@ -367,3 +367,13 @@ def test_input_size_on_static_axes(tmp_path):
     assert Detector(path, input_size=(256, 384)).input_hw == (256, 384)
     with pytest.raises(ModelError, match=r"fixed at 256xany"):
         Detector(path, input_size=(320, 384))
+
+
+def test_metadata_that_is_not_utf8_is_a_model_error(tmp_path):
+    """onnxruntime decodes the metadata strings only when asked: a bare UnicodeDecodeError."""
+    path = make_model(tmp_path / "m.onnx", [("output0", _v8_output(256, 384))], (1, 3, 256, 384),
+                      metadata={"author": "ZZZZ"})
+    path.write_bytes(path.read_bytes().replace(b"ZZZZ", b"\xff\xfeZZ"))
+    with pytest.raises(ModelError, match=r"m\.onnx: the model's metadata or input / output "
+                                         r"names are not UTF-8 text"):
+        Detector(path)

@@ -362,7 +362,8 @@ def decode(
         idx, best, scores = idx[keep], best[keep], scores[keep]
         s = stride[idx, None]
         xy = (out[idx, 0:2] + grid[idx]) * s
-        wh = np.exp(out[idx, 2:4]) * s
+        with np.errstate(over="ignore"):  # a huge log-size: an inf box, not a warning
+            wh = np.exp(out[idx, 2:4]) * s
         return Candidates(
             _cxcywh_to_xyxy(np.concatenate([xy, wh], axis=1)), scores.astype(np.float64), best
         )

@@ -269,22 +269,25 @@ class Detector:
         self.threads = max(1, int(threads if threads is not None else (os.cpu_count() or 1)))
         self.spin = bool(spin)
         self.session = _session(self.model_path, self.threads, self.spin)
-        meta = self.session.get_modelmeta().custom_metadata_map or {}
-
-        inp = self.session.get_inputs()
-        if len(inp) != 1:
-            raise ModelError(f"{self.model_path}: expected one input, the model has {len(inp)}")
-        inp = inp[0]
-        self.input_name = inp.name
-        if inp.type not in _DTYPES:
+        try:  # onnxruntime decodes these strings from the file only when asked
+            meta = dict(self.session.get_modelmeta().custom_metadata_map or {})
+            inputs = [(a.name, a.type, list(a.shape)) for a in self.session.get_inputs()]
+            outputs = [(o.name, o.shape) for o in self.session.get_outputs()]
+        except UnicodeDecodeError as exc:
+            raise ModelError(f"{self.model_path}: the model's metadata or input / output names "
+                             f"are not UTF-8 text ({exc.reason})") from None
+        if len(inputs) != 1:
+            raise ModelError(f"{self.model_path}: expected one input, the model has {len(inputs)}")
+        in_name, in_type, shape = inputs[0]
+        self.input_name = in_name
+        if in_type not in _DTYPES:
             raise ModelError(
-                f"{self.model_path}: input {inp.name!r} has type {inp.type}; expected float or float16"
+                f"{self.model_path}: input {in_name!r} has type {in_type}; expected float or float16"
             )
-        self.input_dtype = np.dtype(_DTYPES[inp.type])
-        shape = list(inp.shape)
+        self.input_dtype = np.dtype(_DTYPES[in_type])
         if len(shape) != 4 or (isinstance(shape[1], int) and shape[1] != 3):
             raise ModelError(
-                f"{self.model_path}: input {inp.name!r} has shape {shape}; expected NCHW (N, 3, H, W)"
+                f"{self.model_path}: input {in_name!r} has shape {shape}; expected NCHW (N, 3, H, W)"
             )
         default_hw = _meta_imgsz(meta) or (640, 640)
         req = tuple(int(v) for v in input_size) if input_size is not None else default_hw
@@ -294,16 +297,16 @@ class Detector:
             size = "x".join(str(f) if f is not None else "any" for f in fixed)
             raise ModelError(
                 f"{self.model_path}: input size {req[0]}x{req[1]} (input_size, --input-size "
-                f"HxW) asked, but the model's input {inp.name!r} is fixed at {size} (static "
+                f"HxW) asked, but the model's input {in_name!r} is fixed at {size} (static "
                 "axes); leave it out or give the fixed size"
             )
         h = fixed[0] if fixed[0] is not None else req[0]
         w = fixed[1] if fixed[1] is not None else req[1]
         self.input_hw = (int(h), int(w))
         self.dynamic_input = not all(isinstance(d, int) and d > 0 for d in shape[1:])
-        self.output_names = [o.name for o in self.session.get_outputs()]
+        self.output_names = [name for name, _ in outputs]
 
-        out_shapes = [o.shape for o in self.session.get_outputs()]
+        out_shapes = [shape for _, shape in outputs]
         if not all(all(isinstance(d, int) and d > 0 for d in s) for s in out_shapes):
             # dynamic output axes: look at the outputs of one blank input
             blank = np.zeros((1, 3, *self.input_hw), dtype=self.input_dtype)
