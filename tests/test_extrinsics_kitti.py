@@ -78,12 +78,52 @@ def test_kitti_refine_edges_only(kitti_frames, seed):
 def test_kitti_cli_reports_in_the_frame_of_tr_velo_to_cam(kitti_frames, capsys):
     root, frames = kitti_frames
     Tr = np.vstack([frames[0].calib.Tr_velo_to_cam, [0, 0, 0, 1]])
+    # edges only (cheap); exit 1 when the uncertainty names an axis poorly constrained (the
+    # translation, edges only on these two frames), the estimate printed all the same
     rc = main(["calibrate", "extrinsics", "--method", "refine", "--kitti", str(root), "--frames",
-               "000001,000002", "--json", "--no-export", "--bootstrap", "0"])
-    assert rc == 0
+               "000001,000002", "--json", "--no-export", "--bootstrap", "0", "--nid-weight",
+               "0", "--quiet"])
+    assert rc in (0, 1)
     out = json.loads(capsys.readouterr().out)
     rot, trans, _ = transform_error(np.array(out["T_cam_lidar"]), Tr)
     assert rot < 0.5 and trans < 0.05
     assert out["frames"] == ["000001", "000002"] and out["ms_per_frame"] > 0
+    assert (rc == 1) == bool(out["poorly_constrained"]) and out["nid_weight"] == 0
     assert main(["calibrate", "extrinsics", "--method", "refine", "--kitti", str(root),
                  "--frames", "000000,000001", "--no-export"]) == 2
+
+
+def _calib_file_T(path) -> np.ndarray:
+    """``Tr_velo_to_cam`` read straight from a KITTI calib file (the truth, independently of
+    workbench.io.kitti)."""
+    for line in path.read_text().splitlines():
+        if line.startswith("Tr_velo_to_cam:"):
+            return np.vstack([np.array(line.split()[1:], dtype=float).reshape(3, 4),
+                              [0, 0, 0, 1]])
+    raise AssertionError(f"{path}: no Tr_velo_to_cam")
+
+
+def test_kitti_cli_default_uses_the_reflectance_term(kitti_frames, tmp_path, capsys):
+    # no --nid-weight: KITTI's clouds carry intensity, so "auto" is 10; from a guess 1-2
+    # degrees and 3-5 cm off the calib file's Tr_velo_to_cam, back within 0.5 deg and 3 cm
+    root, _ = kitti_frames
+    Tr = _calib_file_T(root / "calib" / "000001.txt")
+    rng = np.random.default_rng(102)
+    w, t = rng.normal(size=3), rng.normal(size=3)
+    x0 = np.r_[w / np.linalg.norm(w) * np.radians(rng.uniform(1, 2)),
+               t / np.linalg.norm(t) * rng.uniform(0.03, 0.05)]
+    T0 = perturb_transform(Tr, x0)
+    out_dir = tmp_path / "calibration"
+    rc = main(["calibrate", "extrinsics", "--method", "refine", "--kitti", str(root), "--frames",
+               "000001,000002", "--init", " ".join(f"{v:.12g}" for v in T0[:3].ravel()),
+               "--json", "--out", str(out_dir)])
+    cap = capsys.readouterr()
+    out = json.loads(cap.out)  # stdout is only the JSON; progress went to stderr
+    assert "refine" in cap.err
+    assert out["nid_weight"] == 10
+    rot, trans, x = transform_error(np.array(out["T_cam_lidar"]), Tr)
+    assert rot < 0.5 and trans < 0.03, (rot, trans, x)
+    # the verdict follows the reported uncertainty: exit 1 and nothing exported when it names
+    # an axis poorly constrained (the two frames' translation sigma is conservative)
+    assert (rc == 1) == bool(out["poorly_constrained"]) and rc in (0, 1)
+    assert out["exported"] == (rc == 0) == (out_dir / "lidar_camera.yaml").exists()
