@@ -407,7 +407,8 @@ def test_cli_sim_writes_and_summarises(tmp_path, capsys):
     assert gt["lidar"] == "vlp16" and len(gt["frames"]) == 2
     # a second run into the same folder refuses, with one line and exit code 2
     assert main(["sim", "--frames", "1", "--out", str(out), "--quiet"]) == 2
-    assert "not empty" in capsys.readouterr().err
+    assert "use --overwrite" in capsys.readouterr().err
+    assert len(list((out / "pcl").glob("*.pcd"))) == 2
 
 
 def test_cli_no_ceiling_opens_the_room(tmp_path, capsys):

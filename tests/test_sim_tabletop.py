@@ -354,8 +354,8 @@ def test_cli_sim_tabletop(tmp_path, capsys):
     assert [o["name"] for o in doc["objects"]] == [n for n, _ in SEED_PICK_LISTS[2]]
     back = read_tabletop_scene(out)
     assert back.seed == 4 and back.truth.labels == [o["name"] for o in doc["objects"]]
-    assert main(["sim", "tabletop", "--out", str(out)]) == 2  # not empty
-    assert "not empty" in capsys.readouterr().err
+    assert main(["sim", "tabletop", "--out", str(out)]) == 2  # exists: --overwrite needed
+    assert "use --overwrite" in capsys.readouterr().err
     assert main(["sim", "tabletop", "--out", str(out), "--overwrite"]) == 0
     assert "8 objects" in capsys.readouterr().out
 

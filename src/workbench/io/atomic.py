@@ -184,8 +184,8 @@ class FileSet:
     >>> import tempfile
     >>> d = Path(tempfile.mkdtemp())
     >>> with FileSet() as fs:
-    ...     fs.add(d / "a.txt", b"a")
-    ...     fs.add(d / "b.txt", b"b")
+    ...     _ = fs.add(d / "a.txt", b"a")
+    ...     _ = fs.add(d / "b.txt", b"b")
     >>> sorted(p.name for p in d.iterdir())
     ['a.txt', 'b.txt']
     """
