@@ -303,6 +303,7 @@ def _cases(tmp_path: Path) -> list[tuple[str, list[str], Path]]:
     model.write_bytes(b"not read")
     rec = tmp_path / "rec"
     (rec / "pcl").mkdir(parents=True)
+    (tmp_path / "lidar_camera.yaml").write_text("a camera file the user named so\n")
     return [
         ("track", ["track", "--det", str(det), "--out", str(det)], det),
         ("detect --mot", ["detect", "--model", str(model), str(img), "--mot", str(img)], img),
@@ -324,6 +325,18 @@ def _cases(tmp_path: Path) -> list[tuple[str, list[str], Path]]:
         ("bench --out", ["bench", "lidar", "--kitti", str(det), "--out", str(det)], det),
         ("params set", ["params", "set", str(params), "clustering_node.step=10", "--out",
                         str(params)], params),
+        ("calibrate extrinsics --out = recording", ["calibrate", "extrinsics", "--method",
+                                                    "target", str(rec), "--board",
+                                                    "chessboard:9x6", "--square", "0.06",
+                                                    "--out", str(rec)], rec / "pcl"),
+        ("calibrate extrinsics export onto --camera", ["calibrate", "extrinsics", "--method",
+                                                       "points", "--pairs", str(det), "--camera",
+                                                       str(tmp_path / "lidar_camera.yaml"),
+                                                       "--out", str(tmp_path)],
+         tmp_path / "lidar_camera.yaml"),
+        ("calibrate pairs", ["calibrate", "pairs", str(rec), "--board", "chessboard:9x6",
+                             "--square", "0.06", "--camera", str(params), "--out", str(params)],
+         params),
     ]
 
 

@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
         with warnings.catch_warnings():  # a warning is one line too
             warnings.showwarning = lambda message, *_a, **_k: print(
                 f"workbench {name}: warning: {message}", file=sys.stderr)
-            guard_paths(args)
+            args._inputs = guard_paths(args)  # (flag, path) of every input, for commands
             return int(args.func(args) or 0)
     except WorkbenchError as exc:
         print(f"workbench {name}: error: {exc}", file=sys.stderr)

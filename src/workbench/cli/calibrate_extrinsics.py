@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import WorkbenchError
+from .args import InPath, OutFolder, count, nonneg_float, positive_float, seed
 
 __all__ = ["register", "run"]
 
@@ -37,22 +38,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "extrinsics", help="LiDAR-camera extrinsics (target, points or targetless refine)",
         description=__doc__.split("\n\n")[0])
-    p.add_argument("recording", nargs="?", help="recording folder (pcl/ + image/)")
+    p.add_argument("recording", nargs="?", type=InPath, metavar="RECORDING", help="recording folder (pcl/ + image/)")
     p.add_argument("--method", required=True, choices=["target", "points", "refine"])
-    p.add_argument("--kitti", metavar="TRAINING_DIR", help="KITTI object training folder")
+    p.add_argument("--kitti", type=InPath, metavar="TRAINING_DIR", help="KITTI object training folder")
     p.add_argument("--frames", help="comma-separated frames (KITTI ids, or recording pair "
                                     "indices; default all pairs)")
-    p.add_argument("--camera", metavar="FILE.yaml",
+    p.add_argument("--camera", type=InPath, metavar="FILE.yaml",
                    help="camera_info YAML (default: the recording's camera_info.yaml)")
     p.add_argument("--init", metavar='"12 numbers"',
                    help="starting T_cam_lidar, row-major 3x4 (KITTI: default Tr_velo_to_cam)")
     p.add_argument("--board", help="board spec, e.g. chessboard:7x5 or charuco:5x7:DICT_6X6_250")
-    p.add_argument("--square", type=float, help="board square size, metres")
-    p.add_argument("--marker", type=float, help="ChArUco marker size, metres")
-    p.add_argument("--margin", type=float, help="white border around the pattern, metres "
+    p.add_argument("--square", type=positive_float, help="board square size, metres")
+    p.add_argument("--marker", type=positive_float, help="ChArUco marker size, metres")
+    p.add_argument("--margin", type=nonneg_float, help="white border around the pattern, metres "
                                                 "(default one square)")
-    p.add_argument("--pairs", metavar="FILE", help="points method: CSV (u,v,x,y,z) or JSON pairs")
-    p.add_argument("--bootstrap", type=int, default=20, help="refine: bootstrap repetitions")
+    p.add_argument("--pairs", type=InPath, metavar="FILE", help="points method: CSV (u,v,x,y,z) or JSON pairs")
+    p.add_argument("--bootstrap", type=count, default=20, help="refine: bootstrap repetitions")
     p.add_argument("--colour-edges", action="store_true",
                    help="refine: image edges of the strongest colour channel (rendered scenes "
                         "whose objects differ in colour more than in brightness)")
@@ -68,9 +69,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "an intensity field, as KITTI's, whose translation edges alone do not "
                         "fix; else 0; 0: edges only, faster; generated scenes, whose "
                         "intensity has no texture: 0)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="calibration",
-                   help="folder of the exported files (default calibration/)")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the refine's bootstrap")
+    p.add_argument("--out", type=OutFolder, default=OutFolder("calibration"),
+                   help="folder of the exported files (default calibration/; files there are "
+                        "replaced only with --overwrite)")
     p.add_argument("--no-export", action="store_true", help="write no files")
     p.add_argument("--force", action="store_true",
                    help="export (and exit 0) even when an axis is poorly constrained")
@@ -181,6 +183,10 @@ def _load(args):
 def run(args: argparse.Namespace) -> int:
     from ..camera.extrinsics import ExtrinsicsError, calibrate_extrinsics_points
 
+    if not args.no_export:  # refused before the work, not after a long refine
+        from ..io.extrinsics import check_export
+
+        check_export(args.out, overwrite=args.overwrite, inputs=getattr(args, "_inputs", ()))
     camera, frames, names, T_init, T_report_cam, frame_desc = _load(args)
     try:
         if args.method == "points":
@@ -239,7 +245,8 @@ def run(args: argparse.Namespace) -> int:
     if accept and not args.no_export:
         from ..io.extrinsics import export_extrinsics
 
-        out["files"] = {k: str(v) for k, v in export_extrinsics(res, args.out).items()}
+        out["files"] = {k: str(v) for k, v in export_extrinsics(res, args.out, overwrite=args.overwrite,
+                                                    inputs=getattr(args, "_inputs", ())).items()}
     out["exported"] = "files" in out
     if args.json:
         print(json.dumps(out, indent=2))

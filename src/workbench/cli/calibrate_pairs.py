@@ -16,6 +16,8 @@ import argparse
 import json
 import sys
 
+from .args import InPath, OutFile, nonneg_float, positive_float
+
 __all__ = ["register", "run"]
 
 
@@ -24,17 +26,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "pairs", help="write the board-corner pixel <-> LiDAR point pairs of a recording "
                       "(for --method points)",
         description=__doc__.split("\n\n")[0])
-    p.add_argument("recording", help="recording folder (pcl/ + image/ + camera_info.yaml)")
+    p.add_argument("recording", type=InPath, metavar="RECORDING", help="recording folder (pcl/ + image/ + camera_info.yaml)")
     p.add_argument("--board", required=True,
                    help="board spec, e.g. chessboard:7x5 or charuco:5x7:DICT_6X6_250")
-    p.add_argument("--square", type=float, required=True, help="board square size, metres")
-    p.add_argument("--marker", type=float, help="ChArUco marker size, metres")
-    p.add_argument("--margin", type=float, help="white border around the pattern, metres "
+    p.add_argument("--square", type=positive_float, required=True, help="board square size, metres")
+    p.add_argument("--marker", type=positive_float, help="ChArUco marker size, metres")
+    p.add_argument("--margin", type=nonneg_float, help="white border around the pattern, metres "
                                                 "(default one square)")
     p.add_argument("--frames", help="comma-separated recording pair indices (default all)")
-    p.add_argument("--camera", metavar="FILE.yaml",
+    p.add_argument("--camera", type=InPath, metavar="FILE.yaml",
                    help="camera_info YAML (default: the recording's camera_info.yaml)")
-    p.add_argument("--out", required=True, metavar="pairs.csv", help="the pairs file to write")
+    p.add_argument("--out", type=OutFile, required=True, metavar="pairs.csv", help="the pairs file to write")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.add_argument("--quiet", action="store_true", help="no progress bar (on stderr)")
     p.set_defaults(func=run)

@@ -173,6 +173,23 @@ def read_extrinsics_yaml(path: str | os.PathLike) -> dict:
     return doc
 
 
+def export_paths(folder: str | os.PathLike, name: str = "lidar_camera") -> dict[str, Path]:
+    """The three files :func:`export_extrinsics` writes into ``folder``."""
+    out = Path(folder)
+    return {"yaml": out / f"{name}.yaml", "static_transform": out / f"{name}_static_transform.txt",
+            "urdf": out / f"{name}_joint.urdf"}
+
+
+def check_export(folder: str | os.PathLike, name: str = "lidar_camera", *, overwrite: bool,
+                 inputs: Iterable[tuple[str, str | os.PathLike]] = ()) -> None:
+    """Refuse an export that would replace an input or, without ``overwrite``, a file (before
+    the calibration runs)."""
+    inputs = list(inputs)
+    for path in export_paths(folder, name).values():
+        check_output_file(path, overwrite=overwrite, inputs=inputs, flag="--out",
+                          makes_folder=True)
+
+
 def export_extrinsics(result, folder: str | os.PathLike = "calibration", *,
                       name: str = "lidar_camera", parent: str = "lidar",
                       child: str = "camera_link", overwrite: bool = True,
@@ -183,14 +200,12 @@ def export_extrinsics(result, folder: str | os.PathLike = "calibration", *,
     only with ``overwrite``), then all are written (:class:`~workbench.io.atomic.FileSet`).
     """
     out = Path(folder)
-    files = {"yaml": (out / f"{name}.yaml", extrinsics_yaml_text(result, parent, child)),
-             "static_transform": (out / f"{name}_static_transform.txt",
+    paths = export_paths(out, name)
+    files = {"yaml": (paths["yaml"], extrinsics_yaml_text(result, parent, child)),
+             "static_transform": (paths["static_transform"],
                                   static_transform_line(result.T_cam_lidar, parent, child) + "\n"),
-             "urdf": (out / f"{name}_joint.urdf", urdf_joint(result.T_cam_lidar, parent, child))}
-    inputs = list(inputs)
-    for path, _ in files.values():
-        check_output_file(path, overwrite=overwrite, inputs=inputs, flag="--out",
-                          makes_folder=True)
+             "urdf": (paths["urdf"], urdf_joint(result.T_cam_lidar, parent, child))}
+    check_export(out, name, overwrite=overwrite, inputs=inputs)
     out.mkdir(parents=True, exist_ok=True)
     with FileSet() as fs:
         for path, text in files.values():
