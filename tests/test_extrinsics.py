@@ -404,3 +404,17 @@ def test_nid_against_sklearn_mutual_information():
     # a monotone relabelling keeps the information; independent samples share almost none
     assert nid(a / 15, 1 - a / 15) == pytest.approx(0.0, abs=1e-12)
     assert nid(a / 15, rng.integers(0, 16, 4000) / 15) > 0.95
+
+
+def test_extrinsics_file_with_a_duplicate_key_is_refused(tmp_path):
+    from workbench.errors import WorkbenchError
+    from workbench.io.extrinsics import read_extrinsics_yaml
+
+    path = tmp_path / "x.yaml"
+    rows = "[[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]"
+    path.write_text(f"T_cam_lidar: {rows}\nparent_frame: lidar\nT_cam_lidar: {rows}\n")
+    with pytest.raises(WorkbenchError, match=r"x.yaml:3: duplicate key 'T_cam_lidar' \(first at line 1\)"):
+        read_extrinsics_yaml(path)
+    path.write_bytes(b"\xff\xfe binary")
+    with pytest.raises(WorkbenchError, match="x.yaml"):
+        read_extrinsics_yaml(path)

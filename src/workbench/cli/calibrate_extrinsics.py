@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import WorkbenchError
-from .args import InPath, OutFolder, count, nonneg_float, positive_float, seed
+from .args import InPath, OutFolder, nonneg_float, nonneg_int, positive_float, seed
 
 __all__ = ["register", "run"]
 
@@ -53,7 +53,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--margin", type=nonneg_float, help="white border around the pattern, metres "
                                                 "(default one square)")
     p.add_argument("--pairs", type=InPath, metavar="FILE", help="points method: CSV (u,v,x,y,z) or JSON pairs")
-    p.add_argument("--bootstrap", type=count, default=20, help="refine: bootstrap repetitions")
+    p.add_argument("--bootstrap", type=nonneg_int, default=20, help="refine: bootstrap repetitions")
     p.add_argument("--colour-edges", action="store_true",
                    help="refine: image edges of the strongest colour channel (rendered scenes "
                         "whose objects differ in colour more than in brightness)")

@@ -159,11 +159,10 @@ def write_extrinsics_yaml(path: str | os.PathLike, result, parent: str = "lidar"
 
 def read_extrinsics_yaml(path: str | os.PathLike) -> dict:
     """Read a file of :func:`write_extrinsics_yaml`; ``T_cam_lidar`` as a (4, 4) array."""
+    from .yamlfile import load_yaml
+
     p = Path(path)
-    try:
-        doc = yaml.safe_load(p.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise ExtrinsicsFileError(p, f"cannot read: {exc}") from exc
+    doc = load_yaml(p, "extrinsics", WorkbenchError)  # duplicate keys named with both lines
     if not isinstance(doc, dict) or "T_cam_lidar" not in doc:
         raise ExtrinsicsFileError(p, "expected a mapping with key T_cam_lidar")
     try:
