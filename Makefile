@@ -10,7 +10,7 @@ demo:
 
 test:
 	@bash tools/setup.sh --with-pcl --with-browser
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist loadfile
 
 bench:
 	@bash tools/setup.sh --with-pcl

@@ -51,10 +51,26 @@ def ensure_sample(path: str | Path | None = None, progress: bool = True) -> Path
     existing folder is left alone and a :class:`WorkbenchError` says so, so that a
     user's own recording is never overwritten.
     """
+    import fcntl
+    import hashlib
+    import tempfile
+
+    out = Path(path) if path is not None else default_sample_dir()
+    # one process generates, the others wait and find it complete (test workers, notebooks);
+    # the lock file lives in the temporary folder, not beside the user's data
+    key = hashlib.sha1(str(out.resolve()).encode()).hexdigest()[:16]
+    with open(Path(tempfile.gettempdir()) / f"workbench-sample-{key}.lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            return _ensure_sample(out, progress)
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def _ensure_sample(out: Path, progress: bool) -> Path:
     from .io.recording import Recording
     from .sim import simulate
 
-    out = Path(path) if path is not None else default_sample_dir()
     if out.exists() and any(out.iterdir()):
         try:
             rec = Recording.open(out)
