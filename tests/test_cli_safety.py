@@ -214,12 +214,13 @@ def test_calibrate_intrinsics_refuses_outputs_onto_its_images(tmp_path, capsys, 
     for p in sorted(src.glob("left*.jpg")):
         (imgs / p.name).write_bytes(p.read_bytes())
     before = tree(imgs)
-    for flag in ("--out", "--opencv"):
-        assert main(["calibrate", "intrinsics", "--images", str(imgs / "*.jpg"), "--board",
-                     "chessboard:9x6", "--square", "0.025", flag, str(imgs / "left01.jpg"),
-                     "--quiet"]) == 2
-        one_error_line(capsys, flag, "is the input --images")
-        assert tree(imgs) == before
+    for images in (str(imgs / "*.jpg"), str(imgs)):  # a glob, or the folder
+        for flag in ("--out", "--opencv"):
+            assert main(["calibrate", "intrinsics", "--images", images, "--board",
+                         "chessboard:9x6", "--square", "0.025", flag, str(imgs / "left01.jpg"),
+                         "--quiet"]) == 2
+            one_error_line(capsys, flag, "is the input --images")
+            assert tree(imgs) == before
 
 
 def test_calibrate_intrinsics_writes_all_its_files_or_none(tmp_path, capsys, shared_file):

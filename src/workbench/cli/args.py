@@ -61,8 +61,10 @@ class InGlob(str):
     """A glob pattern of files the command reads (``'session/image/*.jpg'``)."""
 
     def files(self) -> list[str]:
-        """The files the pattern matches, sorted."""
-        return sorted(globmod.glob(os.path.expanduser(self)))
+        """The files the pattern matches, sorted (a folder: the files in it, and itself)."""
+        found = sorted(globmod.glob(os.path.expanduser(self), recursive=True))
+        inside = [str(p) for f in found if os.path.isdir(f) for p in sorted(Path(f).iterdir())]
+        return found + inside
 
 
 OUTPUT_TYPES = (OutFile, OutDir, OutFolder)
