@@ -17,11 +17,13 @@ from .fusion_panel import FusionPanel
 from .intrinsics_panel import IntrinsicsPanel
 from .lane_panel import LanePanel
 from .lidar_panel import LidarTuner
+from .pairs_panel import PointPairsPanel
 from .preprocess_panel import PreprocessingPanel
 from .tabletop_panel import TabletopPanel
 from .tracking_panel import TrackingPanel
 from .widgets import ParamPanel, param_widgets, widget_for
 
 __all__ = ["ColorPanel", "DetectionPanel", "ExtrinsicsPanel", "Frame2D", "Frames2D", "FusionPanel",
-           "IntrinsicsPanel", "LanePanel", "LidarTuner", "ParamPanel", "PoseOffsets",
-           "PreprocessingPanel", "TabletopPanel", "TrackingPanel", "param_widgets", "widget_for"]
+           "IntrinsicsPanel", "LanePanel", "LidarTuner", "ParamPanel", "PointPairsPanel",
+           "PoseOffsets", "PreprocessingPanel", "TabletopPanel", "TrackingPanel", "param_widgets",
+           "widget_for"]
