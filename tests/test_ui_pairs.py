@@ -110,9 +110,12 @@ def test_a_pair_is_made_of_a_pixel_and_a_point(scene):
     frames, camera, T = scene
     panel = PointPairsPanel(frames, camera, _guess(T))
     (uv, xyz, i), = _features(frames[0][1].points, camera, T, [(0.5, 0.5)])
+    img, lidar = panel.image_view.value, panel.lidar_view_widget.value
     panel.u.value, panel.v.value = float(uv[0]), float(uv[1])
     panel.add_pixel_button.click()
     assert panel.pending_pixel == (uv[0], uv[1]) and not panel.pairs
+    # the half pair is drawn in its view; the other view is not redrawn
+    assert panel.image_view.value != img and panel.lidar_view_widget.value == lidar
     assert "now pick its LiDAR point" in panel.pending.value
     panel.index.value = i  # the point by its index this time
     panel.add_index_button.click()
@@ -189,7 +192,7 @@ def test_the_solution_matches_the_truth(picked, scene):
     assert "error to the truth" in panel.metrics.value and "stale" not in panel.metrics.value
     assert panel.overlay_mode.value == "solution"
     np.testing.assert_allclose(panel.overlay_T, res.T_cam_lidar)
-    assert panel.image_view.value[:4] == b"\x89PNG"
+    assert panel.image_view.value[:3] == b"\xff\xd8\xff"  # a JPEG
 
 
 def test_save_pairs_reads_back_and_is_not_replaced_without_overwrite(picked, tmp_path):
@@ -246,7 +249,7 @@ def test_clicks_on_the_views_pick_through_the_same_methods(scene):
     """What an interactive backend (ipympl) delivers: button_press_events on the figures."""
     frames, camera, T = scene
     panel = PointPairsPanel(frames, camera, _guess(T))
-    assert not panel.interactive  # headless: PNG views, the handlers are connected anyway
+    assert not panel.interactive  # headless: JPEG views, the handlers are connected anyway
     (uv, xyz, i), = _features(frames[0][1].points, camera, T, [(0.3, 0.4)])
     _click(panel, panel.image_figure, panel._ax_img, uv)
     assert panel.pending_pixel == pytest.approx(tuple(uv), abs=0.05)
@@ -283,3 +286,19 @@ def test_pairs_csv_text_round_trip(tmp_path):
     np.testing.assert_array_equal(uv, [p.uv for p in pairs])
     np.testing.assert_array_equal(xyz, [p.xyz for p in pairs])
     assert path.read_text().startswith("# two\n# lines\nu,v,x,y,z,frame,index\n")
+
+
+def test_a_point_typed_as_a_position_of_the_range_view(scene):
+    """Without clicks: the azimuth and elevation read off the range view's axes."""
+    frames, camera, T = scene
+    panel = PointPairsPanel(frames, camera, _guess(T))
+    (uv, xyz, i), = _features(frames[0][1].points, camera, T, [(0.6, 0.35)])
+    az = np.degrees(np.arctan2(xyz[1], xyz[0]))
+    el = np.degrees(np.arctan2(xyz[2], np.hypot(xyz[0], xyz[1])))
+    assert panel.view_a.description == "azimuth" and panel.view_b.description == "elevation"
+    panel.view_a.value, panel.view_b.value = float(az), float(el)
+    panel.add_view_button.click()
+    assert panel.pending_point[1] == i and panel.status.value == ""
+    panel.u.value, panel.v.value = float(uv[0]), float(uv[1])
+    panel.add_pixel_button.click()
+    assert len(panel.pairs) == 1 and panel.pairs[0].xyz == tuple(xyz)

@@ -18,7 +18,7 @@ through :meth:`PointPairsPanel.pick_pixel` and :meth:`PointPairsPanel.pick_point
 ways: the text boxes and their *add* buttons (any front end), the methods themselves, and
 mouse clicks on the views when the figures are interactive (``%matplotlib widget``, ipympl):
 the figures' ``button_press_event`` handlers call the same methods. Without an interactive
-backend the views are PNG images and the handlers never fire.
+backend the views are JPEG images and the handlers never fire.
 """
 
 from __future__ import annotations
@@ -227,6 +227,12 @@ class PointPairsPanel:
                                       description="point #")
         self.add_index_button = w.Button(description="add point #", icon="plus",
                                          tooltip="the cloud point of this index")
+        va, vb = (("azimuth", "elevation") if lidar_view == "range" else ("y (m)", "x (m)"))
+        self.view_a = w.FloatText(value=0.0, step=0.1, description=va)
+        self.view_b = w.FloatText(value=0.0, step=0.1, description=vb)
+        self.add_view_button = w.Button(description="add view point", icon="plus",
+                                        tooltip="the point drawn nearest to this position of "
+                                                "the LiDAR view (read off its axes)")
         self.pending = w.HTML()
         self.pair_list = w.Select(options=[], rows=8, description="pairs",
                                   layout=w.Layout(width="640px"))
@@ -251,10 +257,11 @@ class PointPairsPanel:
             iw = 6.4
             self.image_figure = plt.figure(figsize=(iw, iw * H / W), dpi=100)
             self.lidar_figure = plt.figure(figsize=(6.4, 3.6), dpi=100)
-        self._ax_img = self.image_figure.add_axes([0, 0, 1, 1])
+        # ticks in pixels, so a pixel can be read off the image without a clickable backend
+        self._ax_img = self.image_figure.add_axes([0.07, 0.06, 0.92, 0.92])
         self._ax_lidar = self.lidar_figure.add_axes([0.1, 0.14, 0.88, 0.78])
         # an interactive backend (ipympl) makes each canvas a widget: shown as it is, with
-        # clicks; otherwise the figures are rendered to PNG images and closed for pyplot
+        # clicks; otherwise the figures are rendered to JPEG images and closed for pyplot
         self.interactive = isinstance(self.image_figure.canvas, w.DOMWidget)
         if self.interactive:
             for fig in (self.image_figure, self.lidar_figure):
@@ -266,8 +273,8 @@ class PointPairsPanel:
         else:
             plt.close(self.image_figure)
             plt.close(self.lidar_figure)
-            self.image_view = w.Image(format="png", layout=w.Layout(max_width="100%"))
-            self.lidar_view_widget = w.Image(format="png", layout=w.Layout(max_width="100%"))
+            self.image_view = w.Image(format="jpeg", layout=w.Layout(max_width="100%"))
+            self.lidar_view_widget = w.Image(format="jpeg", layout=w.Layout(max_width="100%"))
         self.image_figure.canvas.mpl_connect("button_press_event", self._on_press)
         self.lidar_figure.canvas.mpl_connect("button_press_event", self._on_press)
 
@@ -280,6 +287,8 @@ class PointPairsPanel:
                                                            self.z.value))))
         self.add_index_button.on_click(
             lambda _: self._guard(lambda: self.pick_point(int(self.index.value))))
+        self.add_view_button.on_click(
+            lambda _: self._guard(lambda: self.pick_view(self.view_a.value, self.view_b.value)))
         self.remove_button.on_click(lambda _: self._guard(self.remove))
         self.clear_pending_button.on_click(lambda _: self.clear_pending())
         self.solve_button.on_click(lambda _: self._on_solve())
@@ -289,14 +298,16 @@ class PointPairsPanel:
         hint = ("<small>click the image, then the same feature in the LiDAR view (or type the "
                 "numbers and press <i>add</i>)</small>" if self.interactive else
                 "<small>no clickable figures here (<code>%matplotlib widget</code> needs ipympl):"
-                " type the pixel and the LiDAR point and press <i>add</i></small>")
+                " read the pixel off the image's axes and the position off the LiDAR view's, "
+                "type them (or x, y, z, or a point's index) and press <i>add</i></small>")
         self.widget = w.VBox([
             w.HBox([self.frame, self.overlay_mode]),
             w.HBox([self.image_view, self.lidar_view_widget]),
             w.HTML(hint),
             w.HBox([self.u, self.v, self.add_pixel_button]),
             w.HBox([self.x, self.y, self.z, self.add_point_button]),
-            w.HBox([self.index, self.add_index_button]),
+            w.HBox([self.index, self.add_index_button, self.view_a, self.view_b,
+                    self.add_view_button]),
             self.pending,
             w.HBox([self.pair_list, w.VBox([self.remove_button, self.clear_pending_button,
                                             self.solve_button])]),
@@ -338,7 +349,7 @@ class PointPairsPanel:
                                  f"{self.camera.height} image")
         self.pending_pixel = (float(uv[0]), float(uv[1]))
         self.u.value, self.v.value = self.pending_pixel
-        return self._complete(f"pixel ({uv[0]:.1f}, {uv[1]:.1f})")
+        return self._complete(f"pixel ({uv[0]:.1f}, {uv[1]:.1f})", "image")
 
     def nearest_point(self, xyz: Sequence[float]) -> tuple[int, float]:
         """The point of the frame shown's cloud nearest to a position: ``(index, distance)``."""
@@ -373,7 +384,7 @@ class PointPairsPanel:
         note = f"LiDAR point #{i} ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f})"
         if dist > 0:
             note += f", {dist:.3f} m from the position given"
-        return self._complete(note)
+        return self._complete(note, "lidar")
 
     def pick_view(self, a: float, b: float) -> PointPair | None:
         """Pick the LiDAR point drawn nearest to a position in the LiDAR view (what a click on
@@ -385,11 +396,11 @@ class PointPairsPanel:
         j = int(np.argmin((coords[:, 0] - a) ** 2 + (coords[:, 1] - b) ** 2))
         return self.pick_point(int(idx[j]))
 
-    def _complete(self, what: str) -> PointPair | None:
+    def _complete(self, what: str, view: str) -> PointPair | None:
         if self.pending_pixel is None or self.pending_point is None:
             need = "its LiDAR point" if self.pending_pixel is not None else "its pixel"
             self._show_pending(f"picked {html.escape(what)}; now pick {need}")
-            self.redraw()
+            self.redraw(image=view == "image", lidar=view == "lidar")  # only its half changed
             return None
         p, i = self.pending_point
         pair = PointPair(self.frame.value, self.pending_pixel, tuple(float(c) for c in p), i)
@@ -614,7 +625,7 @@ class PointPairsPanel:
             ax.plot(*self.pending_pixel, "o", ms=14, mfc="none", mec="yellow", mew=2)
         ax.set_xlim(-0.5, self.camera.width - 0.5)
         ax.set_ylim(self.camera.height - 0.5, -0.5)
-        ax.set_axis_off()
+        ax.tick_params(labelsize=7, length=3)
 
     def _draw_lidar(self) -> None:
         ax = self._ax_lidar
@@ -655,17 +666,25 @@ class PointPairsPanel:
         ax.set_title(f"LiDAR, frame {self.names[k]}: colour = range (red {self.max_depth:g} m)",
                      fontsize=9)
 
-    def redraw(self) -> None:
-        """Redraw both views (the frame shown, the overlay pose, the pairs, the half pair)."""
-        self._draw_image()
-        self._draw_lidar()
-        for fig, view in ((self.image_figure, self.image_view),
-                          (self.lidar_figure, self.lidar_view_widget)):
+    def redraw(self, image: bool = True, lidar: bool = True) -> None:
+        """Redraw the views (the frame shown, the overlay pose, the pairs, the half pair).
+
+        Without an interactive backend each view is a JPEG of its figure (about three times
+        faster to encode than a PNG of the photo-like image).
+        """
+        views = []
+        if image:
+            self._draw_image()
+            views.append((self.image_figure, self.image_view))
+        if lidar:
+            self._draw_lidar()
+            views.append((self.lidar_figure, self.lidar_view_widget))
+        for fig, view in views:
             if self.interactive:
                 fig.canvas.draw_idle()
             else:
                 buf = io.BytesIO()
-                fig.savefig(buf, format="png", dpi=fig.dpi)
+                fig.savefig(buf, format="jpeg", dpi=fig.dpi, pil_kwargs={"quality": 88})
                 view.value = buf.getvalue()
 
     def _on_press(self, event) -> None:
