@@ -145,7 +145,9 @@ class PointPairsPanel:
     max_depth : float
         Depth (m) at the red end of the colour scale.
     lidar_view : {"range", "bev"}
-        The LiDAR view: front range view (azimuth, elevation, degrees) or bird's-eye (y, x).
+        The LiDAR view: front range view (azimuth, elevation, degrees) or bird's-eye (y, x,
+        metres; points within ``max_depth``), both over the azimuths the camera sees at the
+        guess plus 10 degrees (the whole circle without a guess or a solve).
     ransac_px : float
         RANSAC inlier threshold of the solve (px); a pair beyond it is flagged.
     pairs_path : str
