@@ -41,20 +41,38 @@ rotation (+-2 degrees) picks 3 starts of ``scipy.optimize.least_squares``; a wea
 prior on the translation change ``\\delta t`` (``trans_prior_m`` = 0.2 m; one sigma costs one
 pixel per point) keeps it from running off along a flat direction.
 
-Uncertainty (never with the prior): the sum of three second moments of solutions about the
-estimate: a block bootstrap over 64-px image tiles (neighbouring edge points are not
-independent), a jackknife over frames (a scene's edges that do not match differ from frame to
-frame), and restarts from the corners of a +-0.5 degree / 5 cm box (along a flat direction of
-the cost they do not come back, so the spread is the full step). An axis whose sigma exceeds
-0.5 degrees / 3 cm is named in ``poorly_constrained``. A translation axis whose sigma exceeds
-the guess's own (``guess_sigma_m``, 5 cm) is held at the guess (``details["held_axes"]``; the
-data say less about it than the guess does) and the free axes are solved again, their
-restarts setting the held axes off by ``guess_sigma_m`` so that their sigma includes what a
-guess that far off does to them. With the reflectance term, the bootstrap resamples the edge
-points only (the NID of a frame is one number), the jackknife leaves a frame's edges and its
-NID out, and the restarts that end in a worse local minimum of the NID widen the sigma: it
-is conservative there (KITTI: camera x 5-9 cm for an error of at most 2.4 cm), so no axis is
-held by default.
+Uncertainty (never with the prior), from three sets of solutions about the estimate: a block
+bootstrap over 64-px image tiles (neighbouring edge points are not independent), a jackknife
+over frames (a scene's edges that do not match differ from frame to frame), and restarts from
+the corners of a +-0.5 degree / 5 cm box (along a flat direction of the cost they do not come
+back, so the spread is the full step). The bootstrap and the jackknife estimate one variance
+and are pooled by their degrees of freedom (``n_bootstrap - 1`` and frames - 1: a jackknife
+over two frames is one number per axis, and each of its solves is a single frame's, which on
+KITTI 000002 alone runs 6-8 cm off along camera x where the pair does not); the restarts'
+second moment (the solution counted among them) is added. With the reflectance term a restart
+counts only when it ends within :data:`RESTART_COST_SIGMAS` (2) sigmas of the cost's noise
+(the spread of the full-data cost over the bootstrap solutions) above the solution's cost; one
+that ends higher is another minimum (Nelder-Mead stuck; ``details["other_minima"]``), and one
+that ends that far below replaces the solution (``details["replaced_by_restart"]``). Measured
+on KITTI 000001 + 000002 (10 guesses 1-2 degrees / 3-5 cm off, CLI options): the noise is
+0.04-0.08 (cost about 165); one restart in most tries ends at the same minimum 0.45 degrees
+and 7 cm off (+0.23-0.28), a few at +1.1-2.0 (20-40 cm off), none clearly below; the truth
+itself sits +0.45-0.50 above the solution (a bias of the cost no resampling shows). Before
+(all restarts, bootstrap + jackknife summed): real error within 2 sigma on 60/60 axes but sigma
+4-9 times the RMS error (camera x 6-10 cm for errors of at most 1.5 cm), every try flagged;
+after: within 2 sigma on 57/60 (the misses rotation about x or z, 0.07-0.13 degrees at 2.0-2.4
+sigma, a bias shared by every try), within 3 sigma on 60/60, camera x sigma 1.8-3.8 cm, 5/10
+still flagged on camera x by restarts that end at the solution's cost 3-6 cm along the
+x-yaw valley. With edges only (least squares) every restart counts: a restart that runs 10-20
+cm along an axis the edges do not fix ends higher through the rotation it couples to, and
+still shows that axis loose (the generated scenes' camera y without intensity edges). An axis
+whose sigma exceeds 0.5 degrees / 3 cm is named in ``poorly_constrained``. A translation axis
+whose sigma exceeds the guess's own (``guess_sigma_m``, 5 cm) is held at the guess
+(``details["held_axes"]``; the data say less about it than the guess does) and the free axes
+are solved again, their restarts setting the held axes off by ``guess_sigma_m`` so that their
+sigma includes what a guess that far off does to them. With the reflectance term, the
+bootstrap resamples the edge points only (the NID of a frame is one number), the jackknife
+leaves a frame's edges and its NID out, and no axis is held by default.
 
 Measured (seeded guesses 2 degrees / 5 cm off for generated scenes, 1-2 degrees / 3-5 cm off
 KITTI's own ``Tr_velo_to_cam``; see the report of issue 5):
@@ -71,7 +89,7 @@ KITTI's own ``Tr_velo_to_cam``; see the report of issue 5):
   10/10. With the reflectance term (``nid_weight=10``): rotation median 0.15 degrees (max
   0.18), translation median 1.4 cm (max 2.4), 10/10 within 0.5 degrees and 3 cm, real error
   within 3 sigma in 10/10, camera x named poorly constrained in all (its sigma 5-9 cm, from
-  the restarts); about 20 s per frame for the solve (0.6 s with edges only).
+  the restarts, before the rule above); about 20 s per frame for the solve (0.6 s with edges only).
 - generated room recordings (``workbench sim --camera``, HDL-64, 3 frames of one room; scene
   seeds 7, 1, 2, 3 x 2 guesses) with the options for a rendered scene (``colour=True``: its
   crates and walls differ in colour, hardly in grey; ``across_weight=1``: the crate tops fix
@@ -104,6 +122,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 from scipy.optimize import least_squares, minimize
+from scipy.spatial.transform import Rotation
 from scipy.stats import entropy, rankdata
 from tqdm.auto import tqdm
 
@@ -783,6 +802,17 @@ def _frame_report(camera, T, edges, fields, group_frame, names, cap):
     return per_frame, weak
 
 
+#: A restart counts in the uncertainty when it ends within this many sigmas of the cost's
+#: noise (the spread of the cost over the bootstrap solutions) of the solution's cost.
+RESTART_COST_SIGMAS = 2.0
+
+
+def _cost(prob: _Problem, x: np.ndarray, cap: float) -> float:
+    """Mean squared residual (edges and reflectance, no prior) at ``x``: the cost that
+    :func:`_solve` returns."""
+    return float(np.mean(prob.residuals(np.asarray(x, dtype=np.float64), cap, prior=False) ** 2))
+
+
 def _second_moment(samples: list) -> np.ndarray:
     """``mean(x x^T)`` of perturbations about the solution (a spread that includes the offset
     of the samples' mean from the solution)."""
@@ -843,9 +873,7 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
     hold_unobserved : bool or None
         Hold a translation axis at the guess when its sigma exceeds ``guess_sigma_m`` (module
         doc). None: with edges only, yes; with the reflectance term (``nid_weight > 0``), no:
-        it observes the translation, and its sigma is widened by restarts that end in a worse
-        local minimum of the NID (measured on KITTI: within 2.4 cm in 10 of 10 while the
-        sigma of x is 5-9 cm).
+        it observes the translation (measured on KITTI: within 2.4 cm in 10 of 10).
     guess_sigma_m : float
         How far off (m) the guess's translation is taken to be, per axis.
     seed : int
@@ -878,7 +906,10 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
         ``details``: ``ms_per_frame`` (wall time of the solve per frame, uncertainty
         excluded), ``ms_edges_per_frame`` (of that, the edge extraction: Canny, distance field,
         LiDAR discontinuities), ``ms_uncertainty``, the covariance parts
-        ``cov_bootstrap``, ``cov_jackknife``, ``cov_restarts``, point counts, ``held_axes``
+        ``cov_bootstrap``, ``cov_jackknife``, ``cov_restarts``, the restarts'
+        ``restart_excess`` over ``solution_cost`` and the ``cost_tolerance`` they are counted
+        within, ``other_minima`` (``{"x", "excess"}`` of those beyond it),
+        ``replaced_by_restart``, point counts, ``held_axes``
         (translation axes kept at the guess), ``per_frame`` (``{name: {"edge_points",
         "median_px"}}`` at the solution) and ``weak_frames`` (frames with few edge points in
         view, :data:`WEAK_FRAME_FRACTION` of the median frame's or fewer than
@@ -997,7 +1028,7 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
         n_jack = len(frames) if len(frames) > 1 else 0
         bar = tqdm(total=int(n_bootstrap) + n_jack + int(n_restarts),
                    desc="refine uncertainty", disable=not progress, leave=False)
-        boot, jack, rest = [], [], []
+        boot, jack = [], []
         for _ in range(int(n_bootstrap)):
             counts = np.bincount(rng.integers(0, len(uniq), len(uniq)), minlength=len(uniq))
             wts = np.sqrt(counts[tile_idx].astype(np.float64))
@@ -1014,6 +1045,7 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
             bar.update()
         # (c) restarts from perturbed solutions: along a flat direction of the cost they do
         # not come back
+        rest, rest_cost = [], []
         for _ in range(int(n_restarts)):
             # a corner of the box +-(restart_deg, restart_m): every axis is set off by the
             # full amount (on a flat axis the spread is then the step, not a fraction of it)
@@ -1021,17 +1053,42 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
                                                      [restart_m] * 3] * free
             if held_sigma is not None:
                 xs = xs + np.where(free, 0.0, rng.normal(size=6) * held_sigma)
-            rest.append(_solve(prob2, xs, caps, max_nfev=40, prior=False,
-                               free=free)[0] * free)
+            xr, cr = _solve(prob2, xs, caps, max_nfev=40, prior=False, free=free)
+            rest.append(xr * free)
+            rest_cost.append(cr)
             bar.update()
         bar.close()
+        # the cost's own noise: the spread of the full-data cost over the bootstrap solutions
+        # (solutions as good as the data allow); a restart that ends further above the
+        # solution's cost than RESTART_COST_SIGMAS of it is another (worse) minimum, a failed
+        # solve, not a spread of the solution; one that ends as far below it is a better one
+        c0 = _cost(prob2, np.zeros(6), caps[-1])
+        # (with the reflectance term only: with edges alone, least squares, a restart that
+        # runs 10-20 cm along an axis the edges do not fix ends higher through the rotation
+        # it couples to, and still shows that axis loose)
+        tol = (RESTART_COST_SIGMAS * float(np.std([_cost(prob2, b, caps[-1]) for b in boot]))
+               if len(boot) >= 2 and prob2.nid is not None else np.inf)
+        excess = np.asarray(rest_cost) - c0
+        counted = [r for r, e in zip(rest, excess, strict=True) if e <= tol]
+        minima = {"cost_tolerance": float(tol), "solution_cost": c0,
+                  "restart_excess": [float(e) for e in excess],
+                  "other_minima": [{"x": r.tolist(), "excess": float(e)}
+                                   for r, e in zip(rest, excess, strict=True) if e > tol]}
+        better = int(np.argmin(excess)) if len(excess) and excess.min() < -tol else None
         r_fin = prob2.residuals(np.zeros(6), caps[-1], prior=False, with_nid=False)
-        parts = {"cov_bootstrap": _second_moment(boot) if boot else np.zeros((6, 6)),
-                 "cov_jackknife": (len(jack) - 1) * _second_moment(jack) if len(jack) > 1
-                 else np.zeros((6, 6)),
-                 "cov_restarts": _second_moment(rest) if rest else np.zeros((6, 6))}
-        cov = sum(parts.values())
-        if not (boot or jack or rest):
+        # the bootstrap and the jackknife estimate one variance (of the solution under new
+        # data): pooled by their degrees of freedom, n_bootstrap - 1 and frames - 1 (two
+        # frames' jackknife is one number per axis); the restarts at the solution's cost
+        # (the solution among them) add the flat directions
+        nu_b, nu_j = max(len(boot) - 1, 0), max(len(jack) - 1, 0)
+        cov_b = _second_moment(boot) if boot else np.zeros((6, 6))
+        cov_j = nu_j * _second_moment(jack) if nu_j else np.zeros((6, 6))
+        parts = {"cov_bootstrap": cov_b, "cov_jackknife": cov_j,
+                 "cov_restarts": _second_moment([np.zeros(6), *counted]) if counted
+                 else np.zeros((6, 6))}
+        cov = ((nu_b * cov_b + nu_j * cov_j) / (nu_b + nu_j) if nu_b + nu_j else cov_b + cov_j
+               ) + parts["cov_restarts"]
+        if not (boot or jack or counted):
             from .extrinsics import _numeric_jacobian, gauss_newton_covariance
 
             J = _numeric_jacobian(lambda d: prob2.residuals(d, caps[-1], prior=False),
@@ -1040,7 +1097,7 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
             full = np.zeros((6, 6))
             full[np.ix_(free, free)] = cov
             cov = full
-        return cov, parts, r_fin
+        return cov, parts, r_fin, minima, (None if better is None else rest[better])
 
     all_free = np.ones(6, bool)
     x = estimate(all_free)
@@ -1048,7 +1105,19 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
     t_solve = time.perf_counter() - t_start
     t_unc = time.perf_counter()
     t_again = 0.0
-    cov, parts, r_final = uncertainty(T, all_free)
+    cov, parts, r_final, minima, better = uncertainty(T, all_free)
+    replaced = False
+    if better is not None:
+        # a restart ended clearly below the solution's cost: it is the better solution
+        # (polished there, and its uncertainty is the one reported; once)
+        Tb = perturb_transform(T, better)
+        xb = np.r_[Rotation.from_matrix(Tb[:3, :3] @ T0[:3, :3].T).as_rotvec(),
+                   Tb[:3, 3] - T0[:3, 3]]
+        prob.select_inside(xb)
+        x = _solve(prob, xb, caps[-1:], free=all_free)[0]
+        T = perturb_transform(T0, x)
+        cov, parts, r_final, minima, _ = uncertainty(T, all_free)
+        replaced = True
     held = np.zeros(6, bool)
     if hold_unobserved is None:
         hold_unobserved = nid_weight == 0
@@ -1064,7 +1133,7 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
         t_solve += t_again
         # the restarts set the held axes off by the guess's own uncertainty: what a guess
         # that far off does to the free axes belongs to their uncertainty
-        cov_free, parts, r_final = uncertainty(T, ~held, guess_sigma_m * held)
+        cov_free, parts, r_final, minima, _ = uncertainty(T, ~held, guess_sigma_m * held)
         cov_held = np.diag(np.where(held, np.diag(cov), 0.0))
         cov = cov_free + cov_held
     t_unc = time.perf_counter() - t_unc - t_again
@@ -1080,6 +1149,7 @@ def refine_extrinsics(frames: Sequence[tuple[np.ndarray, Cloud | np.ndarray]],
                  "ms_uncertainty": 1000.0 * t_unc,
                  "n_edge_points": n_depth + n_int, "n_depth_edges": n_depth,
                  "n_intensity_edges": n_int, "n_used": int(len(r_final)),
-                 **parts, "held_axes": [a for a, h in zip(AXES, held, strict=True) if h],
+                 **parts, **minima, "replaced_by_restart": replaced,
+                 "held_axes": [a for a, h in zip(AXES, held, strict=True) if h],
                  "per_frame": per_frame, "weak_frames": weak,
                  "start_cost": start_cost, "final_cost": float(np.mean(r_final ** 2))})
