@@ -256,8 +256,17 @@ def _open_and_run(driver, base, token, name):
     # widgets render: the manager drew them, none failed
     _wait(f"{name}: widgets in the page", lambda: driver.find_elements(
         By.CSS_SELECTOR, ".jupyter-widgets .widget-slider"), 30)
-    assert "Error displaying widget" not in driver.page_source
+    _assert_widgets_display(driver, name)
     return state
+
+
+def _assert_widgets_display(driver, name):
+    """No widget of this notebook failed to display (a tab restored from an earlier notebook
+    of the session is not this notebook's view: under load its late updates race the check)."""
+    broken = driver.execute_script(
+        "const nb = window.jupyterapp.shell.currentWidget;"
+        "return nb ? nb.node.innerText.includes('Error displaying widget') : null;")
+    assert broken is False, f"{name}: a widget failed to display ({broken})"
 
 
 def _move_slider(driver, name):
@@ -409,5 +418,5 @@ def _check_notebook(browser, base, token, name):
         assert "leaf_size 0.004 → 0.006" in tabletop()
     assert view_after
     assert not _dialogs(browser), f"dialog in {name}: {_dialogs(browser)}"
-    assert "Error displaying widget" not in browser.page_source
+    _assert_widgets_display(browser, name)
     print(f"{name}: moved {label!r} {old} -> {new}")
