@@ -428,3 +428,10 @@ def test_a_binary_file_where_text_is_expected_is_one_line(tmp_path, capsys):
     det.write_bytes(bytes(range(256)) * 8)
     assert main(["track", "--det", str(det), "--out", str(tmp_path / "r.txt")]) == 2
     one_error_line(capsys, "workbench track: error:")
+
+
+def test_help_states_the_exit_codes(capsys):
+    assert main(["--help"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert "Exit codes: 0 done; 1 the run worked but fails its own quality check" in text
+    assert "2 bad input" in text and "--overwrite" in text

@@ -40,6 +40,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser = Parser(
         prog="workbench",
         description="Tune a camera + LiDAR obstacle pipeline on recorded data.",
+        epilog="Exit codes: 0 done; 1 the run worked but fails its own quality check (a "
+               "calibration that is not good enough, params check errors, params diff "
+               "differences); 2 bad input (one line on stderr names the file, key or argument). "
+               "No command writes over one of its inputs, and an existing output is replaced "
+               "only with --overwrite.",
     )
     sub = parser.add_subparsers(dest="command", required=True)
     for name in COMMANDS:
