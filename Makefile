@@ -1,5 +1,5 @@
 # The two commands of the README. Each sets up what it needs (tools/setup.sh).
-.PHONY: demo test bench lint lock clean
+.PHONY: demo test test-fast bench lint lock clean
 
 VENV := .venv
 PY := $(VENV)/bin/python
@@ -11,6 +11,10 @@ demo:
 test:
 	@bash tools/setup.sh --with-pcl --with-browser
 	$(PY) -m pytest -q -n 2 --dist loadfile
+
+test-fast:  # the suite without the slow end-to-end cases (KITTI refines, notebooks, browser)
+	@bash tools/setup.sh --with-pcl
+	$(PY) -m pytest -q -n 2 --dist loadfile -m "not slow"
 
 bench:
 	@bash tools/setup.sh --with-pcl

@@ -27,6 +27,8 @@ from pathlib import Path
 import pytest
 from conftest import IN_CI
 
+pytestmark = pytest.mark.slow  # make test-fast leaves these out
+
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOK_DIR = ROOT / "notebooks"
 SCREENSHOTS = ROOT / "out" / "browser"

@@ -12,6 +12,8 @@ from workbench.camera.extrinsics_refine import refine_extrinsics
 from workbench.cli import main
 from workbench.io.kitti import read_kitti_frame
 
+pytestmark = pytest.mark.slow  # make test-fast leaves these out
+
 _CACHE: dict = {}
 
 

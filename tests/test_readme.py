@@ -10,7 +10,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from workbench.io.shared import shared_data_dir
+
+pytestmark = pytest.mark.slow  # make test-fast leaves these out
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
