@@ -385,6 +385,12 @@ def _blocked_outputs(tmp_path: Path) -> list[tuple[str, list[str]]]:
                                                          "--square", "0.025", "--opencv",
                                                          str(out)]),
         ]
+    cases += [("calibrate extrinsics --out under a file",
+               ["calibrate", "extrinsics", "--method", "points", "--pairs", str(det),
+                "--camera", str(img), "--out", str(blocker / "calib")]),
+              ("calibrate pairs --out under a file",
+               ["calibrate", "pairs", str(tmp_path / "rec"), "--board", "chessboard:9x6",
+                "--square", "0.06", "--out", str(blocker / "pairs.csv")])]
     for where, out in (("a file", blocker), ("under a file", blocker / "sub")):
         cases += [(f"sim, {where}", ["sim", "--frames", "1", "--out", str(out), "--quiet"]),
                   (f"demo, {where}", ["demo", "--data", str(tmp_path / "none"), "--out",
