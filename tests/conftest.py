@@ -88,3 +88,29 @@ def pcl_tool():
         return proc
 
     return run
+
+
+@pytest.fixture(scope="module")
+def camera_scene(tmp_path_factory):
+    """A generated recording (2 frames, hdl64, plumb_bob camera, seed 3): frames
+    ``[(image, cloud)]``, the camera and the true ``T_cam_lidar``."""
+    import numpy as np
+
+    from workbench.io.calibration import read_camera_info
+    from workbench.io.recording import Recording
+    from workbench.sim import simulate
+
+    out = simulate(tmp_path_factory.mktemp("camera_scene") / "rec", frames=2, seed=3,
+                   lidar="hdl64", camera="plumb_bob", progress=False)
+    rec = Recording.open(out)
+    frames = [(rec.image(j), rec.cloud(i)) for i, j, _ in rec.pair_frames().pairs]
+    return frames, read_camera_info(rec.camera_path), np.array(rec.meta["camera"]["T_cam_lidar"])
+
+
+def perturbed_guess(T):
+    """``T`` set off by 1.2 / -1.0 / 1.1 deg and 3 / -3 / 2.5 cm: a starting guess."""
+    import numpy as np
+
+    from workbench.camera.extrinsics import perturb_transform
+
+    return perturb_transform(T, np.r_[np.radians([1.2, -1.0, 1.1]), 0.03, -0.03, 0.025])

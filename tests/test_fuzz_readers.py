@@ -431,29 +431,14 @@ def _read_class_names(work: Path) -> object:
 # -------------------------------------------------------------- ONNX: small models built here
 
 
-def _onnx_model(outputs: list[tuple[str, np.ndarray]], input_hw=(64, 64),
+def _onnx_model(folder: Path, outputs: list[tuple[str, np.ndarray]],
                 metadata: dict | None = None) -> bytes:
-    onnx = pytest.importorskip("onnx")
-    from onnx import TensorProto, helper, numpy_helper
+    """The bytes of a 64 x 64 model built by the layout tests' builder (skips without onnx)."""
+    from test_detect_layouts import make_model
 
-    inp = helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, *input_hw])
-    nodes = [helper.make_node("ReduceMean", ["images"], ["m"], keepdims=0),
-             helper.make_node("Mul", ["m", "zero"], ["z"])]
-    zero = numpy_helper.from_array(np.array(0.0, dtype=np.float32), "zero")
-    outs = []
-    for k, (name, arr) in enumerate(outputs):
-        nodes.append(helper.make_node("Constant", [], [f"c{k}"],
-                                      value=numpy_helper.from_array(arr.astype(np.float32),
-                                                                    f"v{k}")))
-        nodes.append(helper.make_node("Add", [f"c{k}", "z"], [name]))
-        outs.append(helper.make_tensor_value_info(name, TensorProto.FLOAT, list(arr.shape)))
-    graph = helper.make_graph(nodes, "fuzz", [inp], outs, initializer=[zero])
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
-    model.ir_version = 8
-    if metadata:
-        helper.set_model_props(model, metadata)
-    onnx.checker.check_model(model)
-    return model.SerializeToString()
+    folder.mkdir(parents=True, exist_ok=True)
+    return make_model(folder / "seed.onnx", outputs, (1, 3, 64, 64),
+                      metadata=metadata).read_bytes()
 
 
 def _onnx_seeds(folder: Path) -> list[dict[str, bytes]]:
@@ -467,8 +452,9 @@ def _onnx_seeds(folder: Path) -> list[dict[str, bytes]]:
     yolox[0, :, :2] = rng.uniform(0, 1, (n, 2))
     yolox[0, :, 2:4] = rng.uniform(-1, 1, (n, 2))
     yolox[0, :, 4:] = rng.uniform(0, 1, (n, 3))
-    return [{"m.onnx": _onnx_model([("output0", v8)], metadata={"names": "{0: 'a', 1: 'b'}"})},
-            {"m.onnx": _onnx_model([("output", yolox)])}]
+    return [{"m.onnx": _onnx_model(folder, [("output0", v8)],
+                                   metadata={"names": "{0: 'a', 1: 'b'}"})},
+            {"m.onnx": _onnx_model(folder, [("output", yolox)])}]
 
 
 _IMAGE = np.random.default_rng(5).integers(0, 256, (48, 40, 3), dtype=np.uint8)
@@ -486,10 +472,10 @@ def _read_onnx(work: Path) -> object:
 
 def _bag_seeds(folder: Path) -> list[dict[str, bytes]]:
     pytest.importorskip("rosbags")
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_typestore
+    from rosbags.rosbag2 import StoragePlugin
+    from test_bag import TS as ts
+    from test_bag import write as write_bag
 
-    ts = get_typestore(Stores.ROS2_HUMBLE)
     T = ts.types
     rng = np.random.default_rng(6)
 
@@ -541,12 +527,7 @@ def _bag_seeds(folder: Path) -> list[dict[str, bytes]]:
     for plugin in (StoragePlugin.SQLITE3, StoragePlugin.MCAP):
         path = folder / plugin.name.lower()
         path.parent.mkdir(parents=True, exist_ok=True)
-        with Writer(path, version=9, storage_plugin=plugin) as w:
-            conns = {}
-            for topic, ty, t_ns, msg in messages:
-                if topic not in conns:
-                    conns[topic] = w.add_connection(topic, ty, typestore=ts)
-                w.write(conns[topic], t_ns, ts.serialize_cdr(msg, ty))
+        write_bag(path, plugin, messages)  # the bag tests' writer (typestore ROS2_HUMBLE)
         out.append({f"bag/{k}": v for k, v in _files(path).items()})
     return out
 

@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 import pytest
 import yaml
+from conftest import perturbed_guess
 
 from workbench.camera import Board, ExtrinsicsError, calibrate_intrinsics
 from workbench.camera.extrinsics import perturb_transform, transform_error
@@ -20,10 +21,8 @@ from workbench.errors import ParamsError
 from workbench.geometry import invert_transform, make_transform
 from workbench.io.calibration import read_camera_info
 from workbench.io.extrinsics import R_OPT_BODY, T_cam_lidar_from_static_transform
-from workbench.io.recording import Recording
 from workbench.params.rosyaml import ParamsFile
 from workbench.sample import sample_params_path
-from workbench.sim import simulate
 from workbench.ui import ExtrinsicsPanel, IntrinsicsPanel, PoseOffsets
 from workbench.ui.extrinsics_panel import edge_alignment_cost, pose_from_offsets
 from workbench.viz.camera import depth_colors, depth_overlay_image, project_lidar
@@ -141,23 +140,15 @@ def test_intrinsics_export_reads_back(chess, tmp_path):
 
 # ------------------------------------------------------------------------------ extrinsics
 @pytest.fixture(scope="module")
-def scene(tmp_path_factory):
-    """A generated recording with a camera: frames, camera, true T_cam_lidar."""
-    out = simulate(tmp_path_factory.mktemp("cam") / "rec", frames=2, seed=3, lidar="hdl64",
-                   camera="plumb_bob", progress=False)
-    rec = Recording.open(out)
-    frames = [(rec.image(j), rec.cloud(i)) for i, j, _ in rec.pair_frames().pairs]
-    return frames, read_camera_info(rec.camera_path), np.array(rec.meta["camera"]["T_cam_lidar"])
-
-
-def _guess(T):
-    return perturb_transform(T, np.r_[np.radians([1.2, -1.0, 1.1]), 0.03, -0.03, 0.025])
+def scene(camera_scene):
+    """The generated recording with a camera: frames, camera, true T_cam_lidar."""
+    return camera_scene
 
 
 @pytest.fixture(scope="module")
 def panel(scene):
     frames, camera, T = scene
-    return ExtrinsicsPanel(frames, camera, _guess(T), truth=T)
+    return ExtrinsicsPanel(frames, camera, perturbed_guess(T), truth=T)
 
 
 def test_move_a_slider_and_the_overlay_and_residual_change(panel):
@@ -220,17 +211,17 @@ def test_pose_from_offsets_static_transform_example():
 
 def test_refine_moves_the_sliders_and_draws_before_after(scene):
     frames, camera, T = scene
-    p = ExtrinsicsPanel(frames, camera, _guess(T), truth=T, refine_kwargs={"n_bootstrap": 0})
+    p = ExtrinsicsPanel(frames, camera, perturbed_guess(T), truth=T, refine_kwargs={"n_bootstrap": 0})
     p.refine_button.click()
     res = p.result
     assert res is not None and res.method == "refine"
     np.testing.assert_allclose(p.T, res.T_cam_lidar, atol=1e-9)
-    np.testing.assert_allclose(p.before, _guess(T), atol=1e-12)
+    np.testing.assert_allclose(p.before, perturbed_guess(T), atol=1e-12)
     assert p.current_result() is res and "refine" in p.uncertainty.value
     assert "poorly constrained" in p.uncertainty.value
     fig = p.compare_figure()
     assert len(fig.axes) == 2 and "before" in fig.axes[0].get_title()
-    rot0, _, _ = transform_error(_guess(T), T)
+    rot0, _, _ = transform_error(perturbed_guess(T), T)
     rot, _, _ = transform_error(res.T_cam_lidar, T)
     assert rot < rot0  # the refine moved towards the truth
 

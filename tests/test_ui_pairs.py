@@ -13,13 +13,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import yaml
+from conftest import perturbed_guess
 from matplotlib.backend_bases import MouseEvent
 
-from workbench.camera.extrinsics import MIN_POINT_PAIRS, perturb_transform, transform_error
-from workbench.io.calibration import read_camera_info
+from workbench.camera.extrinsics import MIN_POINT_PAIRS, transform_error
 from workbench.io.extrinsics import read_correspondences
-from workbench.io.recording import Recording
-from workbench.sim import simulate
 from workbench.ui import PointPairsPanel
 from workbench.ui.pairs_panel import PointPair, pairs_csv_text
 
@@ -32,17 +30,9 @@ ROT_TOL_DEG, TRANS_TOL_M = 0.2, 0.015
 
 
 @pytest.fixture(scope="module")
-def scene(tmp_path_factory):
-    """A generated recording with a camera: frames, camera, true T_cam_lidar."""
-    out = simulate(tmp_path_factory.mktemp("pairs") / "rec", frames=2, seed=3, lidar="hdl64",
-                   camera="plumb_bob", progress=False)
-    rec = Recording.open(out)
-    frames = [(rec.image(j), rec.cloud(i)) for i, j, _ in rec.pair_frames().pairs]
-    return frames, read_camera_info(rec.camera_path), np.array(rec.meta["camera"]["T_cam_lidar"])
-
-
-def _guess(T):
-    return perturb_transform(T, np.r_[np.radians([1.2, -1.0, 1.1]), 0.03, -0.03, 0.025])
+def scene(camera_scene):
+    """The generated recording with a camera: frames, camera, true T_cam_lidar."""
+    return camera_scene
 
 
 def _features(points, camera, T, grid):
@@ -80,7 +70,7 @@ def picked(scene):
     """A panel with 8 pairs in frame 0, one wrong pair, 3 pairs in frame 1, solved once with
     the wrong pair, then with it removed. Returns the panel and what was seen on the way."""
     frames, camera, T = scene
-    panel = PointPairsPanel(frames, camera, _guess(T), truth=T, max_depth=12)
+    panel = PointPairsPanel(frames, camera, perturbed_guess(T), truth=T, max_depth=12)
     seen = {}
     f0 = _features(frames[0][1].points, camera, T, GRID_0)
     for uv, xyz, _ in f0[:3]:
@@ -108,7 +98,7 @@ def picked(scene):
 
 def test_a_pair_is_made_of_a_pixel_and_a_point(scene):
     frames, camera, T = scene
-    panel = PointPairsPanel(frames, camera, _guess(T))
+    panel = PointPairsPanel(frames, camera, perturbed_guess(T))
     (uv, xyz, i), = _features(frames[0][1].points, camera, T, [(0.5, 0.5)])
     img, lidar = panel.image_view.value, panel.lidar_view_widget.value
     panel.u.value, panel.v.value = float(uv[0]), float(uv[1])
@@ -185,7 +175,7 @@ def test_the_solution_matches_the_truth(picked, scene):
     assert res.details["n_pairs"] == 11 and res.details["inliers"].all()
     rot, trans, _ = transform_error(res.T_cam_lidar, T)
     assert rot < ROT_TOL_DEG and trans < TRANS_TOL_M, (rot, trans)
-    g_rot, g_trans, _ = transform_error(_guess(T), T)
+    g_rot, g_trans, _ = transform_error(perturbed_guess(T), T)
     assert g_rot > 1.0 and g_trans > 0.04  # the guide was well off: the solve moved
     assert res.residual < 0.6  # RMS of the rounding (0.41 px expected for 2D uniform +-0.5)
     assert np.all(panel.residuals() < 1.5)
@@ -248,7 +238,7 @@ def _click(panel, fig, ax, xy):
 def test_clicks_on_the_views_pick_through_the_same_methods(scene):
     """What an interactive backend (ipympl) delivers: button_press_events on the figures."""
     frames, camera, T = scene
-    panel = PointPairsPanel(frames, camera, _guess(T))
+    panel = PointPairsPanel(frames, camera, perturbed_guess(T))
     assert not panel.interactive  # headless: JPEG views, the handlers are connected anyway
     (uv, xyz, i), = _features(frames[0][1].points, camera, T, [(0.3, 0.4)])
     _click(panel, panel.image_figure, panel._ax_img, uv)
@@ -267,7 +257,7 @@ def test_clicks_on_the_views_pick_through_the_same_methods(scene):
 
 def test_the_bird_s_eye_view_picks_the_nearest_point_in_x_y(scene):
     frames, camera, T = scene
-    panel = PointPairsPanel(frames, camera, _guess(T), lidar_view="bev")
+    panel = PointPairsPanel(frames, camera, perturbed_guess(T), lidar_view="bev")
     coords, idx = panel._lidar_coords()
     pts = frames[0][1].points
     np.testing.assert_array_equal(coords, pts[idx][:, [1, 0]])
@@ -291,7 +281,7 @@ def test_pairs_csv_text_round_trip(tmp_path):
 def test_a_point_typed_as_a_position_of_the_range_view(scene):
     """Without clicks: the azimuth and elevation read off the range view's axes."""
     frames, camera, T = scene
-    panel = PointPairsPanel(frames, camera, _guess(T))
+    panel = PointPairsPanel(frames, camera, perturbed_guess(T))
     (uv, xyz, i), = _features(frames[0][1].points, camera, T, [(0.6, 0.35)])
     az = np.degrees(np.arctan2(xyz[1], xyz[0]))
     el = np.degrees(np.arctan2(xyz[2], np.hypot(xyz[0], xyz[1])))

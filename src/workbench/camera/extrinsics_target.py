@@ -434,6 +434,15 @@ def _board_poses(views, board, camera: CameraModel, names, *, T_cam_boards, regi
     return poses, skipped, pnp_px
 
 
+def _board_outline(board, margin: float | None):
+    """The board's outer rectangle ``(x0, y0, x1, y1)`` in the board frame (the pattern plus
+    ``margin``, default one square), its size and its centre."""
+    m = board.square if margin is None else float(margin)
+    x0, y0, x1, y1 = board.extent()
+    x0, y0, x1, y1 = x0 - m, y0 - m, x1 + m, y1 + m
+    return (x0, y0, x1, y1), (x1 - x0, y1 - y0), np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
+
+
 def calibrate_extrinsics_target(views: Sequence[tuple[np.ndarray, Cloud | np.ndarray]], board,
                                 camera: CameraModel, *, margin: float | None = None,
                                 frame_names: Sequence[str] | None = None,
@@ -485,11 +494,7 @@ def calibrate_extrinsics_target(views: Sequence[tuple[np.ndarray, Cloud | np.nda
     """
     views = list(views)
     names = list(frame_names) if frame_names is not None else [str(i) for i in range(len(views))]
-    m = board.square if margin is None else float(margin)
-    x0, y0, x1, y1 = board.extent()
-    x0, y0, x1, y1 = x0 - m, y0 - m, x1 + m, y1 + m
-    size = (x1 - x0, y1 - y0)
-    centre_b = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
+    (x0, y0, x1, y1), size, centre_b = _board_outline(board, margin)
     poses, skipped, pnp_px = _board_poses(
         views, board, camera, names, T_cam_boards=T_cam_boards, region=region,
         plane_distance=plane_distance, size_tolerance=size_tolerance,
@@ -631,11 +636,7 @@ def board_corner_pairs(views: Sequence[tuple[np.ndarray, Cloud | np.ndarray]], b
     """
     views = list(views)
     names = list(frame_names) if frame_names is not None else [str(i) for i in range(len(views))]
-    m = board.square if margin is None else float(margin)
-    x0, y0, x1, y1 = board.extent()
-    x0, y0, x1, y1 = x0 - m, y0 - m, x1 + m, y1 + m
-    size = (x1 - x0, y1 - y0)
-    centre_b = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
+    _, size, centre_b = _board_outline(board, margin)
     poses, skipped, _ = _board_poses(
         views, board, camera, names, T_cam_boards=None, region=region,
         plane_distance=plane_distance, size_tolerance=size_tolerance, max_candidates=4,

@@ -124,24 +124,23 @@ def nonneg_float(text: str) -> float:
 MAX_COUNT = 10_000_000
 
 
-def count(text: str) -> int:
-    """An integer >= 1 (frames, hits, repetitions), at most :data:`MAX_COUNT`."""
+def _int_from(text: str, low: int) -> int:
     v = int(_number(text, int))
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text}")
+    if v < low:
+        raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {text}")
     if v > MAX_COUNT:
         raise argparse.ArgumentTypeError(f"expected at most {MAX_COUNT:,}, got {text}")
     return v
+
+
+def count(text: str) -> int:
+    """An integer >= 1 (frames, hits, repetitions), at most :data:`MAX_COUNT`."""
+    return _int_from(text, 1)
 
 
 def nonneg_int(text: str) -> int:
     """An integer >= 0, at most :data:`MAX_COUNT`."""
-    v = int(_number(text, int))
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text}")
-    if v > MAX_COUNT:
-        raise argparse.ArgumentTypeError(f"expected at most {MAX_COUNT:,}, got {text}")
-    return v
+    return _int_from(text, 0)
 
 
 def seed(text: str) -> int:
@@ -153,10 +152,6 @@ def seed(text: str) -> int:
 
 
 # ------------------------------------------------------------------ paths
-def _flag(dest: str, parser_dests: dict[str, str]) -> str:
-    return parser_dests.get(dest, dest)
-
-
 def add_overwrite_flags(parser: argparse.ArgumentParser) -> None:
     """Give ``--overwrite`` to every (sub-)parser that has an output path argument."""
     for action in parser._actions:
@@ -189,11 +184,11 @@ def guard_paths(args: argparse.Namespace) -> list[tuple[str, str]]:
     for dest, value in vars(args).items():
         for v in value if isinstance(value, list) else [value]:
             if isinstance(v, InPath):
-                inputs.append((_flag(dest, flags), str(v)))
+                inputs.append((flags.get(dest, dest), str(v)))
             elif isinstance(v, InGlob):
-                inputs.extend((_flag(dest, flags), f) for f in v.files())
+                inputs.extend((flags.get(dest, dest), f) for f in v.files())
             elif isinstance(v, OUTPUT_TYPES):
-                outputs.append((_flag(dest, flags), v))
+                outputs.append((flags.get(dest, dest), v))
     overwrite = bool(getattr(args, "overwrite", False))
     seen: dict[str, str] = {}
     for flag, out in outputs:

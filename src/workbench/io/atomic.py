@@ -172,7 +172,28 @@ def check_output_file(path: str | os.PathLike, *, overwrite: bool,
     return p
 
 
-class FileSet:
+class _Staged:
+    """``with``: :meth:`commit` when the block ends normally, :meth:`abort` on an exception."""
+
+    _done = False
+
+    def commit(self):  # pragma: no cover - defined by the subclasses
+        raise NotImplementedError
+
+    def abort(self) -> None:  # pragma: no cover - defined by the subclasses
+        raise NotImplementedError
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None:
+            self.abort()
+        elif not self._done:
+            self.commit()
+
+
+class FileSet(_Staged):
     """Several files written all or nothing.
 
     :meth:`add` writes each file's temporary beside its target at once; :meth:`commit`
@@ -259,15 +280,6 @@ class FileSet:
                 os.unlink(tmp)
         self._done = True
 
-    def __enter__(self) -> FileSet:
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is not None:
-            self.abort()
-        elif not self._done:
-            self.commit()
-
 
 def read_marker(folder: str | os.PathLike) -> dict | None:
     """The marker document of a folder a workbench command wrote (None when there is none)."""
@@ -326,7 +338,7 @@ def write_marker(folder: str | os.PathLike, command: str) -> Path:
     return atomic_write_json(Path(folder) / MARKER, doc)
 
 
-class OutputFolder:
+class OutputFolder(_Staged):
     """A folder a command writes whole: staged beside it, swapped in by :meth:`commit`.
 
     Parameters
@@ -388,12 +400,3 @@ class OutputFolder:
         """Remove the staged folder; ``folder`` stays as it was."""
         self._done = True
         shutil.rmtree(self.staging, ignore_errors=True)
-
-    def __enter__(self) -> OutputFolder:
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is not None:
-            self.abort()
-        elif not self._done:
-            self.commit()
