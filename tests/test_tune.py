@@ -130,6 +130,47 @@ def test_tuning_beats_the_sample_params_on_held_out_frames(scenario):
     assert r.trials == 25
 
 
+def test_split_by_recording_scores_on_the_other_recording(tmp_path, scenario):
+    """Tuned on every frame of one room, scored on another room (seed 12): the held-out
+    scores are that room's, and the winner beats the sample params there too."""
+    from workbench.pipeline import Graph
+    from workbench.sim import simulate
+
+    other = simulate(tmp_path / "other", frames=12, seed=12, lidar="mid70", camera="plumb_bob",
+                     write_map=True, map_furniture=False, progress=False)
+    session = Session.create(tmp_path / "s.yaml", params=sample_params_path(), dataset=scenario)
+    p = _cli("--session", session.path, "--node", "pcl_preprocessing_node,clustering_node",
+             "--keys", "mapCrop,cluster_tolerance", "--metric", "f1", "--trials", "12",
+             "--held-out-data", other, "--json")
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    assert out["split"] == "recording" and out["held_out_data"] == str(other)
+    assert out["frames"]["tuning"] == list(range(30))
+    assert out["frames"]["held_out"] == list(range(12))
+    graph = Graph.from_params(sample_params_path())
+    node = graph.names["cluster"]
+    in_force = graph.run(other, frames=range(12), nodes=[node]).metrics(only=[node])[node]
+    assert out["in_force"]["held_out"] == pytest.approx(in_force["f1"])
+    assert out["best"]["held_out"] > out["in_force"]["held_out"]
+    rec = [h for n in Session.open(session.path).tuned
+           for h in Session.open(session.path).history(n)]
+    assert rec and "held-out recording other" in rec[0]["metric"]
+
+
+@pytest.mark.parametrize("which, message", [
+    ("same", "the held-out recording is the tuning one"),
+    ("missing", "--held-out-data: "),
+])
+def test_a_bad_held_out_recording_is_one_line(tmp_path, which, message):
+    held = ensure_sample() if which == "same" else tmp_path / "nowhere"
+    p = _cli("--params", sample_params_path(), "--data", ensure_sample(), "--node",
+             "clustering_node", "--keys", "cluster_tolerance", "--metric", "f1", "--trials", "2",
+             "--held-out-data", held, cwd=tmp_path)
+    assert p.returncode == 2, p.stderr
+    assert message in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_no_winner_records_nothing(tmp_path):
     """min_cluster_size 10..10: the only value is the one in force, nothing to gain."""
     session = Session.create(tmp_path / "s.yaml", params=sample_params_path(),

@@ -3,12 +3,14 @@
     workbench tune (--session S | --params FILE) [--data DIR | --kitti DIR | --bag BAG]
         --node NODE[,NODE] [--keys K[=LOW:HIGH|A|B],...] --metric f1|label_f1|mota|idf1|hota
         --trials N [--timeout S] [--storage sqlite:///FILE] [--workers N | --dask ADDRESS]
-        [--held-out 0.3] [--objective time] [--frames 0-39] [--no-record] [--json]
+        [--held-out 0.3 | --held-out-data DIR] [--objective time] [--frames 0-39]
+        [--no-record] [--json]
 
 Optuna's TPE (NSGA-II with ``--objective time``, the metric against the compute time per
 frame) searches the keys of the nodes over the ranges their schemas allow (narrowed with
 ``--keys``) on the first frames; the winner and the values in force are both scored on the
-held-out block after them. A winner that beats the values in force there is recorded in the
+held-out block after them, or with ``--held-out-data`` on another recording (a split by
+recording: another drive or room, not the next seconds of the same one). A winner that beats the values in force there is recorded in the
 session (``--session``) with its provenance; otherwise the command says so and records nothing.
 Bad input is one stderr line and exit 2, before any trial.
 """
@@ -18,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from ..errors import WorkbenchError
 from .args import InPath, count, finite, nonneg_int, seed
@@ -71,6 +74,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                      help="a Dask scheduler (tcp://host:8786): its workers share the study")
     p.add_argument("--held-out", type=_held_out, default=0.3,
                    help="share of the frames, at the end, kept for the final score")
+    p.add_argument("--held-out-data", type=InPath, default=None, metavar="DIR",
+                   help="split by recording: tune on every frame of the data, score the winner "
+                   "and the values in force on this other recording (--held-out is then not "
+                   "used)")
     p.add_argument("--objective", choices=["metric", "time"], default="metric",
                    help="time: NSGA-II on the metric and the compute time per frame")
     p.add_argument("--frames", default=None, help="frames, e.g. 0-39 (default: all)")
@@ -142,24 +149,41 @@ def run(args: argparse.Namespace) -> int:
     bad = [f for f in frames if f >= n] if kind != "kitti" else []
     if bad:
         raise WorkbenchError(f"--frames: {bad[0]} is past the data's {n} frames")
+    held_spec = None
+    if args.held_out_data is not None:
+        import dataclasses
+
+        if data is not None and Path(args.held_out_data).resolve() == Path(data).resolve():
+            raise WorkbenchError("--held-out-data: the held-out recording is the tuning one; "
+                                 "name another recording (or use --held-out for a block in "
+                                 "time)")
+        held_spec = dataclasses.replace(spec, data=str(args.held_out_data), kitti=None,
+                                        bag=None)
+        try:  # opens it: a bad recording fails before any trial
+            worker_graph(held_spec)
+        except WorkbenchError as exc:
+            raise type(exc)(f"--held-out-data: {exc}") from None
     executor = _dask_client(args.dask) if args.dask else None
     try:
         result = tune(spec, dims, frames, args.metric, trials=args.trials,
                       held_out=args.held_out, storage=args.storage, study_name=args.study,
                       workers=args.workers if executor is None else 2, executor=executor,
                       time_objective=args.objective == "time", timeout=args.timeout,
-                      seed=args.seed, progress=not args.quiet and not args.json)
+                      seed=args.seed, progress=not args.quiet and not args.json,
+                      held_out_spec=held_spec)
     finally:
         if executor is not None:
             executor.close()
     out = result.to_dict()
     recorded = {}
+    where = "held-out" if held_spec is None else \
+        f"held-out recording {Path(result.held_out_data).name}"
     if session is not None and not args.no_record and result.improved:
         for node, vals in result.changed().items():
             if not vals:
                 continue
             session.record(node, vals, source="workbench tune", metric=f"{args.metric} "
-                           f"({result.node}, held-out)", before=result.in_force["held_out"],
+                           f"({result.node}, {where})", before=result.in_force["held_out"],
                            after=result.best["held_out"], frames=result.held_out_frames,
                            mode=args.mode)
             recorded[node] = vals
@@ -168,9 +192,11 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(out, indent=2, default=str))
         return 0
     f = lambda v: "-" if v is None else f"{v:.3f}"  # noqa: E731
+    held_text = f"{result.held_out_frames[0]}-{result.held_out_frames[-1]}"
+    if held_spec is not None:
+        held_text = f"frames {held_text} of {result.held_out_data}"
     print(f"{args.metric} of {result.node}, {result.trials} trials on frames "
-          f"{result.tuning_frames[0]}-{result.tuning_frames[-1]}, held out "
-          f"{result.held_out_frames[0]}-{result.held_out_frames[-1]}:")
+          f"{result.tuning_frames[0]}-{result.tuning_frames[-1]}, held out {held_text}:")
     print(f"  in force  tuning {f(result.in_force['train'])}  held-out "
           f"{f(result.in_force['held_out'])}  {result.in_force['values']}")
     print(f"  best      tuning {f(result.best['train'])}  held-out "

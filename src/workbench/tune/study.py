@@ -8,6 +8,8 @@ the requested total is reached. The frames are split in time
 (:func:`~workbench.tune.objective.split_frames`); the search sees only the tuning block, and
 the winner and the values in force are both scored on the held-out block: when the winner does
 not beat the values in force there, the result says so (``improved`` False) and nothing is kept.
+Or the split is by recording: ``held_out_spec`` names another recording (another drive, another
+room), the search sees every frame of the tuning recording and the final score is on the other.
 """
 
 from __future__ import annotations
@@ -45,6 +47,8 @@ class TuneResult:
     improved: bool = False
     study: Any = None
     history: list[float | None] = field(default_factory=list)
+    #: The held-out recording when the split is by recording (None: a block in time).
+    held_out_data: str | None = None
 
     def changed(self) -> dict[str, dict[str, Any]]:
         """``{node: {key: value}}`` of the winner that differ from the values in force."""
@@ -55,6 +59,8 @@ class TuneResult:
         return {"metric": self.metric, "node": self.node, "nodes": self.nodes,
                 "space": [d.to_dict() for d in self.space],
                 "frames": {"tuning": self.tuning_frames, "held_out": self.held_out_frames},
+                "split": "time" if self.held_out_data is None else "recording",
+                "held_out_data": self.held_out_data,
                 "in_force": self.in_force, "best": self.best, "trials": self.trials,
                 "pareto": self.pareto, "ms_per_frame": self.ms_per_frame,
                 "improved": self.improved}
@@ -150,7 +156,9 @@ def tune(spec: GraphSpec, dims: Sequence[Dim], frames: Sequence[int], metric: st
          study_name: str | None = None, workers: int = 1, executor=None,
          time_objective: bool = False, timeout: float | None = None, seed: int | None = 0,
          progress: bool = False,
-         callback: Callable[[int, int, float | None], None] | None = None) -> TuneResult:
+         callback: Callable[[int, int, float | None], None] | None = None,
+         held_out_spec: GraphSpec | None = None,
+         held_out_frames: Sequence[int] | None = None) -> TuneResult:
     """Search ``dims`` for the best ``metric`` on the tuning frames; score on the held-out ones.
 
     Parameters
@@ -159,7 +167,7 @@ def tune(spec: GraphSpec, dims: Sequence[Dim], frames: Sequence[int], metric: st
     dims : sequence of Dim
         The search space (:func:`~workbench.tune.space.space_for`).
     frames : sequence of int
-        All frames; split in time by ``held_out``.
+        All frames; split in time by ``held_out`` (with ``held_out_spec``: all of them tune).
     metric : str
         ``f1`` (clustering), ``label_f1`` (matcher), ``mota`` / ``idf1`` / ``hota`` (the
         tracker among the tuned nodes, else ``tracker_3d_node_matches``).
@@ -186,6 +194,11 @@ def tune(spec: GraphSpec, dims: Sequence[Dim], frames: Sequence[int], metric: st
         Called as ``callback(finished, trials, best)`` after each finished trial (with
         several workers: as the shared study grows), ``best`` the best metric so far on the
         tuning frames (None while no trial has a score); a notebook's progress bar.
+    held_out_spec : GraphSpec, optional
+        Split by recording: the same graph on another recording scores the winner and the
+        values in force (``held_out`` is then not used).
+    held_out_frames : sequence of int, optional
+        The frames of ``held_out_spec`` to score (default: all of its frames).
     """
     import optuna
 
@@ -194,7 +207,15 @@ def tune(spec: GraphSpec, dims: Sequence[Dim], frames: Sequence[int], metric: st
         raise WorkbenchError(f"--trials: {trials} is not a positive count")
     dims = list(dims)
     nodes = list(dict.fromkeys(d.node for d in dims))
-    tuning, held = split_frames(frames, held_out)
+    if held_out_spec is None:
+        tuning, held = split_frames(frames, held_out)
+        held_spec = spec
+    else:
+        tuning, held, held_spec = list(frames), _held_frames(held_out_spec, held_out_frames), \
+            held_out_spec
+        if len(tuning) < 2:
+            raise WorkbenchError(f"the tuning recording gives {len(tuning)} frame(s); it "
+                                 "needs 2 or more")
     graph, _, base = worker_graph(spec)
     node = metric_node(metric, graph.names, nodes)
     storage = check_storage(storage)
@@ -267,8 +288,31 @@ def tune(spec: GraphSpec, dims: Sequence[Dim], frames: Sequence[int], metric: st
                 ex.shutdown()
         study = optuna.load_study(study_name=name, storage=storage)
     bar.close()
-    return _result(study, spec, dims, nodes, node, metric, tuning, held, force_vals,
-                   force_tune, time_objective)
+    result = _result(study, spec, held_spec, dims, nodes, node, metric, tuning, held,
+                     force_vals, force_tune, time_objective)
+    if held_out_spec is not None:
+        result.held_out_data = held_out_spec.data or held_out_spec.bag or held_out_spec.kitti
+    return result
+
+
+def _held_frames(spec: GraphSpec, frames: Sequence[int] | None) -> list[int]:
+    """The held-out recording's frames (all by default; at least 2)."""
+    graph, (kind, data), _ = worker_graph(spec)
+    if kind == "kitti":
+        from ..pipeline.sources import open_source
+
+        n = len(open_source(kitti=data))
+    else:
+        n = len(data)
+    out = list(range(n)) if frames is None else list(frames)
+    bad = [f for f in out if not 0 <= f < n]
+    if bad:
+        raise WorkbenchError(f"held-out frames: {bad[0]} is past the held-out recording's "
+                             f"{n} frames")
+    if len(out) < 2:
+        raise WorkbenchError(f"the held-out recording gives {len(out)} frame(s); it needs 2 "
+                             "or more")
+    return out
 
 
 def _distribution(d: Dim):
@@ -291,8 +335,8 @@ def _in_dim(d: Dim, v) -> bool:
     return d.low <= v <= d.high
 
 
-def _result(study, spec, dims, nodes, node, metric, tuning, held, force_vals, force_tune,
-            time_objective) -> TuneResult:
+def _result(study, spec, held_spec, dims, nodes, node, metric, tuning, held, force_vals,
+            force_tune, time_objective) -> TuneResult:
     from optuna.trial import TrialState
 
     done = [t for t in study.trials if t.state == TrialState.COMPLETE]
@@ -307,8 +351,8 @@ def _result(study, spec, dims, nodes, node, metric, tuning, held, force_vals, fo
     else:
         best_t, pareto = study.best_trial, []
     best_vals = _values(dims, best_t.params)
-    force_held = evaluate(spec, {}, held, metric, nodes) if held else None
-    best_held = evaluate(spec, best_vals, held, metric, nodes) if held else None
+    force_held = evaluate(held_spec, {}, held, metric, nodes) if held else None
+    best_held = evaluate(held_spec, best_vals, held, metric, nodes) if held else None
     best_tune = evaluate(spec, best_vals, tuning, metric, nodes)
     improved = held and best_held.score is not None and force_held.score is not None and \
         best_held.score > force_held.score
