@@ -2,7 +2,10 @@
 
 Every node's output per message goes to ``DIR/nodes/<node>.jsonl`` (one JSON line per
 frame or per published cloud), per-node timings and the metrics against the truth (on a
-generated recording) to ``DIR/summary.json``; a table of both is printed.
+generated recording) to ``DIR/summary.json``; a table of both is printed. ``--bag-out FILE``
+also writes the outputs as a ROS 2 bag with the deployed topics and message types (RViz and
+Foxglove open it beside the robot's bag); ``--bag-inputs`` adds the data they were computed
+from, so the bag replays through ``workbench fidelity``.
 """
 
 from __future__ import annotations
@@ -53,6 +56,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "--overwrite)")
     p.add_argument("--lenient", action="store_true",
                    help="read nodes with unknown keys (warned) instead of refusing them")
+    p.add_argument("--bag-out", type=Path, default=None, metavar="FILE",
+                   help="also write the outputs as a ROS 2 bag folder (deployed topics and "
+                   "types: PointCloud2, vision_msgs Detection3DArray / Detection2DArray)")
+    p.add_argument("--bag-inputs", action="store_true",
+                   help="with --bag-out: also the clouds, images, camera info, TF, map and "
+                   "the nodes' parameters (/parameter_events) the run read")
+    p.add_argument("--bag-storage", choices=["sqlite3", "mcap"], default="mcap",
+                   help="storage of --bag-out (default mcap)")
     p.add_argument("--json", action="store_true", help="print summary.json instead of a table")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
     p.set_defaults(func=run)
@@ -72,7 +83,25 @@ def run(args: argparse.Namespace) -> int:
     graph = Graph.from_params(params, args.namespace, session=session, mode=args.mode,
                               chain=args.chain, detector=args.detector, seed=args.seed,
                               lenient=args.lenient)
-    result = graph.run(args.data, kitti=args.kitti, bag=args.bag, frames=args.frames,
+    if args.bag_out is not None:
+        from ..io.atomic import OutputError
+
+        bag_out = args.bag_out.resolve()
+        for given in (args.data, args.kitti, args.bag, params, args.out):
+            if given is not None and Path(given).resolve() == bag_out:
+                raise OutputError(f"--bag-out: {args.bag_out} is one of the command's inputs "
+                                  "or its --out folder")
+        if bag_out.exists() and not args.overwrite:
+            raise OutputError(f"--bag-out: {args.bag_out} exists (give --overwrite to "
+                              "replace it)")
+        if not bag_out.parent.is_dir():
+            raise OutputError(f"--bag-out: the folder {bag_out.parent} does not exist")
+    bag = args.bag
+    if bag is not None:
+        from ..pipeline.sources import open_deployed_bag
+
+        bag = open_deployed_bag(graph, bag)
+    result = graph.run(args.data, kitti=args.kitti, bag=bag, frames=args.frames,
                        progress=not args.no_progress)
     summary = result.summary()
     summary["params"] = str(params)
@@ -84,6 +113,14 @@ def run(args: argparse.Namespace) -> int:
             lines = [json.dumps(r, separators=(",", ":")) for r in result.records(name)]
             atomic_write_text(nodes / f"{name}.jsonl", "\n".join(lines) + ("\n" if lines else ""))
         atomic_write_json(folder.staging / "summary.json", summary)
+    if args.bag_out is not None:
+        from ..pipeline.publish import write_bag
+
+        write_bag(result, args.bag_out, storage=args.bag_storage, inputs=args.bag_inputs,
+                  overwrite=args.overwrite)
+        if not args.json:
+            print(f"wrote {args.bag_out} ({args.bag_storage}"
+                  f"{', with the inputs' if args.bag_inputs else ''})")
     if args.json:
         print(json.dumps(summary, indent=2, default=str))
     else:

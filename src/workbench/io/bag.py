@@ -69,6 +69,7 @@ __all__ = [
     "image_from_msg",
     "image_from_compressed",
     "camera_from_camera_info",
+    "bag_topics",
     "export_recording",
 ]
 
@@ -669,10 +670,43 @@ class _Entry:
     stamp: tuple[int, int]
 
 
-def _default_typestore():
-    from rosbags.typesys import Stores, get_typestore
+def _default_typestore(msg_dirs: Sequence[str | os.PathLike] = ()):
+    """ROS 2 Humble's types with ``vision_msgs`` and the ``.msg`` folders given."""
+    from .rosmsgs import typestore
 
-    return get_typestore(Stores.ROS2_HUMBLE)
+    return typestore(msg_dirs)
+
+
+def _any_reader(path: Path, ts):
+    from rosbags.highlevel import AnyReader
+
+    reader = AnyReader([path], default_typestore=ts)
+    if path.is_dir() and not reader.is2:
+        # a rosbag2 folder named "*.bag": rosbags goes by the suffix and would read it as a
+        # ROS 1 file
+        from rosbags.rosbag2 import Reader as Reader2
+
+        reader.is2, reader.readers = True, [Reader2(path)]
+    return reader
+
+
+def bag_topics(path: str | os.PathLike, *, msg_dirs: Sequence[str | os.PathLike] = ()
+               ) -> dict[str, str]:
+    """Every topic of a bag and its type, without indexing any (:meth:`Bag.open` chooses
+    topics; this only lists them)."""
+    path = Path(path)
+    if not path.exists():
+        raise DataMissingError(f"{path}: bag does not exist")
+    try:
+        reader = _any_reader(path, _default_typestore(msg_dirs))
+        reader.open()
+    except Exception as exc:
+        raise BagError(f"{path}: not a ROS 2 bag rosbags can read "
+                       f"({type(exc).__name__}: {exc})") from None
+    try:
+        return dict(sorted({c.topic: c.msgtype for c in reader.connections}.items()))
+    finally:
+        reader.close()
 
 
 class Bag:
@@ -723,7 +757,8 @@ class Bag:
     def open(cls, path: str | os.PathLike, *, cloud_topic: str | None = None,
              image_topic: str | None = None, camera_info_topic: str | None = None,
              tf_topics: Sequence[str] = ("/tf",), tf_static_topics: Sequence[str] = ("/tf_static",),
-             stamps: str = "header", progress: bool = False) -> Bag:
+             stamps: str = "header", progress: bool = False,
+             msg_dirs: Sequence[str | os.PathLike] = ()) -> Bag:
         """Open a bag folder (with ``metadata.yaml``) or a single ``.db3`` / ``.mcap`` file.
 
         Parameters
@@ -739,6 +774,9 @@ class Bag:
             The stamp of a frame: its ``header.stamp`` or the bag's receive time.
         progress : bool
             Show a progress bar while the bag is indexed.
+        msg_dirs : sequence of path-like
+            Folders of ``<package>/msg/*.msg`` definitions of the deployment's own message
+            types (``vision_msgs`` is known already).
 
         Raises
         ------
@@ -748,15 +786,14 @@ class Bag:
             When the bag cannot be read, a topic given is not in it or has the wrong type,
             or a default topic is ambiguous.
         """
-        from rosbags.highlevel import AnyReader
-
         path = Path(path)
         if not path.exists():
             raise DataMissingError(f"{path}: bag does not exist")
         if stamps not in ("header", "receive"):
             raise BagError(f"stamps: expected 'header' or 'receive', got {stamps!r}")
+        ts = _default_typestore(msg_dirs)
         try:
-            reader = AnyReader([path], default_typestore=_default_typestore())
+            reader = _any_reader(path, ts)
             reader.open()
         except Exception as exc:  # rosbags raises its own errors, FileNotFoundError, yaml...
             raise BagError(f"{path}: not a ROS 2 bag rosbags can read "

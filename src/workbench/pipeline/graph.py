@@ -524,8 +524,9 @@ class _Context:
             self.calibration["extrinsic"] = "KITTI calib (per frame)"
         elif src.T_cam_lidar(0) is not None:
             T = src.T_cam_lidar(0)
-            self.calibration["extrinsic"] = ("the generated recording's TRUE extrinsic (no "
-                                             "calibration given)")
+            self.calibration["extrinsic"] = (
+                "the bag's TF (cloud frame -> image frame)" if src.kind == "bag" else
+                "the generated recording's TRUE extrinsic (no calibration given)")
         if src.kind == "kitti" and g.camera is None:
             self.calibration["camera"] = "KITTI calib (per frame)"
         return cam, T

@@ -227,6 +227,8 @@ class BagSource(Source):
             pairing = bag.pair_frames(slop)
             self._pairs = {int(c): int(i) for c, i, _ in pairing.pairs}
         self._poses = None
+        self._T = None
+        self._occupancy = None
 
     def cloud(self, k: int) -> Cloud:
         return self.bag.cloud(self.indices[k])
@@ -258,6 +260,38 @@ class BagSource(Source):
                 self._poses = False
         return self._poses or None
 
+    def T_cam_lidar(self, k: int = 0) -> np.ndarray | None:
+        """Cloud frame -> camera optical frame from the bag's TF (the images' frame, a ROS
+        body frame as the projection node's ``output_frame``), None without one."""
+        if self._T is None:
+            self._T = False
+            if self.bag.n_images and self.bag.frame_id:
+                from ..fusion.projection import T_OPTICAL_BODY
+
+                try:
+                    image = self.bag.message(self.bag.image_topic, 0).header.frame_id
+                    T = self.bag.tf.lookup(image.lstrip("/"), self.bag.frame_id,
+                                           [self.bag.timestamps[self.indices[k]]])[0]
+                    self._T = T_OPTICAL_BODY @ T
+                except (WorkbenchError, AttributeError, IndexError):
+                    self._T = False
+        return None if self._T is False else self._T
+
+    @property
+    def occupancy(self):
+        """The bag's ``nav_msgs/OccupancyGrid`` (``/map`` first; the last message)."""
+        if self._occupancy is None:
+            from ..io.rosmsgs import OCCUPANCY_GRID, occupancy_from_grid
+
+            topics = sorted((t != "/map", t) for t, ty in self.bag.topics.items()
+                            if ty == OCCUPANCY_GRID)
+            self._occupancy = False
+            if topics:
+                topic = topics[0][1]
+                msg = self.bag.message(topic, -1)
+                self._occupancy = occupancy_from_grid(msg, f"{self.bag.path.name} {topic}")
+        return self._occupancy or None
+
 
 _CAMERAS: dict[tuple, object] = {}
 
@@ -274,6 +308,30 @@ def _camera_info(path):
             _CAMERAS.clear()
         _CAMERAS[key] = read_camera_info(path)
     return _CAMERAS[key]
+
+
+def open_deployed_bag(graph, path, *, msg_dirs=()):
+    """A bag opened with the graph's input topics (the preprocessing node's ``input_topic``,
+    the detector's ``input_img_topic``) when the bag has them: a bag recorded on the robot
+    also holds the nodes' own PointCloud2 outputs, so "the only cloud topic" is ambiguous."""
+    from ..io.bag import Bag, bag_topics
+    from .publish import resolve_topic
+
+    if hasattr(path, "cloud"):
+        return path
+    topics = bag_topics(path, msg_dirs=msg_dirs)
+    kw = {}
+    pre = graph.params.get("preprocess")
+    if pre is not None:
+        t = resolve_topic(pre.input_topic, graph.namespace)
+        if t in topics:
+            kw["cloud_topic"] = t
+    det = graph.params.get("detector")
+    if det is not None and getattr(det, "input_img_topic", None):
+        t = resolve_topic(det.input_img_topic, graph.namespace)
+        if t in topics:
+            kw["image_topic"] = t
+    return Bag.open(os.fspath(path), msg_dirs=msg_dirs, **kw)
 
 
 def open_source(data=None, *, kitti=None, bag=None, frames=None) -> Source:
