@@ -26,7 +26,7 @@ from .args import add_overwrite_flags, guard_paths
 
 # sub-command modules, in the order they appear in --help (a dash in a name is an
 # underscore in its module: mot-eval -> mot_eval.py)
-COMMANDS = ["sim", "lidar", "params", "demo", "run", "tune", "calibrate", "detect", "bench", "fuse", "mot-eval", "track", "tabletop", "export", "lab", "eval"]
+COMMANDS = ["sim", "lidar", "params", "demo", "run", "tune", "calibrate", "detect", "bench", "fuse", "mot-eval", "track", "tabletop", "export", "lab", "eval", "fidelity"]
 
 
 class Parser(argparse.ArgumentParser):

@@ -49,6 +49,9 @@ _DEPTH = {"preprocess": 1, "cluster": 2, "map_lookup": 3, "projection": 3, "dete
           "matcher": 4, "tracker_2d": 2, "tracker_3d_clusters": 3, "tracker_3d_matches": 5}
 
 
+_TRACKED = {"tracker_3d_clusters": "cluster", "tracker_3d_matches": "matcher"}
+
+
 def resolve_topic(topic: str, namespace: str) -> str:
     """``topic`` as a node in ``namespace`` resolves it (``~/`` topics are private: kept)."""
     topic = str(topic)
@@ -197,7 +200,14 @@ def bag_messages(run, *, inputs: bool = False, roles: Iterable[str] | None = Non
         ty = NODE_TYPES[role]
         items = o.info["published"] if role == "preprocess" else o.items
         info = {"labels": o.info.get("labels", []), "names": names}
+        up = _TRACKED.get(role)
+        fed = None
+        if up is not None:  # a tracker runs (and publishes) only on a message of its input
+            up_out = run.outputs[g.names[up]]
+            fed = [node_rows(up, x) is not None for x in up_out.items]
         for m, item in enumerate(items):
+            if fed is not None and not fed[m]:
+                continue
             stamp = node_stamp(run, role, m)
             t_ns = stamp + _DEPTH[role] * LATENCY_NS
             if role == "preprocess":
