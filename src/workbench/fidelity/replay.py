@@ -592,7 +592,7 @@ def fidelity(bag_path: str | os.PathLike, params: str | os.PathLike, namespace: 
     tol = tol or Tolerance()
     t_start = time.perf_counter()
     graph = Graph.from_params(params, namespace, mode="deployed")
-    ts = typestore(msg_dirs)
+    ts = typestore(msg_dirs)  # a bad --msg-dir fails here, before the bag is read
     types = bag_topics(bag_path, msg_dirs=msg_dirs)
     where = _topics(graph, topics)
     wanted = [r for r in COMPARED if r in where]
@@ -616,9 +616,10 @@ def fidelity(bag_path: str | os.PathLike, params: str | os.PathLike, namespace: 
     if lidar not in types:
         raise BagError(f"{bag_path}: no input cloud topic {lidar} (the preprocessing node's "
                        f"input_topic; the bag has {listing})")
-    _check_types(types, {r: where[r] for r in [*present, "detector"] if r in where}, ts)
     bag = open_deployed_bag(graph, bag_path, msg_dirs=msg_dirs)
     try:
+        _check_types(types, {r: where[r] for r in [*present, "detector"] if r in where},
+                     bag._reader.typestore)
         stamps = [s * 1_000_000_000 + n for s, n in bag.timestamps]
         back = [i for i in range(1, len(stamps)) if stamps[i] < stamps[i - 1]]
         if back:

@@ -690,6 +690,16 @@ def _any_reader(path: Path, ts):
     return reader
 
 
+def _add_known_types(reader, ts) -> None:
+    """Give the reader the types it lacks from ``ts``: rosbags reads the definitions a bag
+    carries and then ignores its default typestore, so a type the bag does not define (a
+    Humble bag's, or a deployment's own registered from ``.msg`` files) would not decode."""
+    have = reader.typestore.fielddefs
+    missing = {k: v for k, v in ts.fielddefs.items() if k not in have}
+    if missing:
+        reader.typestore.register(missing)
+
+
 def bag_topics(path: str | os.PathLike, *, msg_dirs: Sequence[str | os.PathLike] = ()
                ) -> dict[str, str]:
     """Every topic of a bag and its type, without indexing any (:meth:`Bag.open` chooses
@@ -795,6 +805,7 @@ class Bag:
         try:
             reader = _any_reader(path, ts)
             reader.open()
+            _add_known_types(reader, ts)
         except Exception as exc:  # rosbags raises its own errors, FileNotFoundError, yaml...
             raise BagError(f"{path}: not a ROS 2 bag rosbags can read "
                            f"({type(exc).__name__}: {exc})") from None
