@@ -21,7 +21,7 @@ from workbench.fidelity import CAUSES, Tolerance, compare_boxes, compare_clouds,
 from workbench.io import rosmsgs
 from workbench.io.bag import BagError
 from workbench.pipeline import Graph
-from workbench.pipeline.publish import bag_messages, write_bag, write_messages
+from workbench.pipeline.publish import bag_messages, write_messages
 from workbench.sample import ensure_sample, sample_params_path
 
 PARAMS = sample_params_path()
