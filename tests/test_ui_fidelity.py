@@ -1,8 +1,6 @@
 """FidelityPanel: the report's table, a node's frames labelled with their cause, the chosen
 frame drawn and its difference explained (a robot bag whose matcher ran another tresh)."""
 
-import shutil
-
 import pytest
 
 from workbench.errors import WorkbenchError
@@ -24,12 +22,9 @@ def report(tmp_path_factory):
     msgs = bag_messages(g.run(ensure_sample(progress=False)), inputs=True)
     clusters = [i for i, m in enumerate(msgs) if m[0].endswith("detections_clusters")]
     del msgs[clusters[2]]  # the recorder dropped one clusters message
-    folder = tmp_path_factory.mktemp("ui_fidelity")
-    bag = write_messages(folder / "robot_bag", msgs, storage="mcap")
-    try:
-        yield fidelity(bag, sample_params_path())
-    finally:
-        shutil.rmtree(folder, ignore_errors=True)
+    bag = write_messages(tmp_path_factory.mktemp("ui_fidelity") / "robot_bag", msgs,
+                         storage="mcap")
+    return fidelity(bag, sample_params_path())
 
 
 @pytest.fixture

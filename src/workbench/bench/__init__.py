@@ -16,7 +16,9 @@
   (:func:`run_tabletop_bench`);
 * :mod:`~workbench.bench.tune`: tuning's trials per minute at 1 and 2 workers, a
   matcher-only trial against a full-graph trial, a sweep's peak memory against its frames
-  (:func:`run_tune_bench`).
+  (:func:`run_tune_bench`);
+* :mod:`~workbench.bench.fidelity`: a fidelity replay of the sample's bag against the bag's
+  own rate (:func:`run_fidelity_bench`).
 
 Each reports medians of repeated runs (:mod:`~workbench.bench._timing`) and the ratio to the
 reference measured in the same run.
@@ -24,6 +26,7 @@ reference measured in the same run.
 
 from .calibrate import format_calibrate_table, run_calibrate_bench
 from .detect import format_detect_table, run_detect_bench
+from .fidelity import format_fidelity_table, run_fidelity_bench
 from .fusion import format_fusion_table, run_fusion_bench
 from .lidar import BENCH_PARAMS, KITTI_BENCH_PARAMS, format_table, parse_pcl_ms, run_lidar_bench
 from .scaling import SCALING_SIZES, format_scaling_table, run_cluster_scaling, scaling_cloud
@@ -39,6 +42,7 @@ __all__ = [
     "ReferenceSort",
     "format_calibrate_table",
     "format_detect_table",
+    "format_fidelity_table",
     "format_fusion_table",
     "format_scaling_table",
     "format_table",
@@ -50,6 +54,7 @@ __all__ = [
     "run_calibrate_bench",
     "run_cluster_scaling",
     "run_detect_bench",
+    "run_fidelity_bench",
     "run_fusion_bench",
     "run_lidar_bench",
     "run_tabletop_bench",

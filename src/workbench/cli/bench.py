@@ -52,7 +52,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Benchmark the workbench's stages; medians of repeated runs and the "
         "ratio to the reference measured in the same run.",
     )
-    p.add_argument("target", choices=["lidar", "cluster-scaling", "calibrate", "detect", "fusion", "track", "tabletop", "tune"], help="what to benchmark")
+    p.add_argument("target", choices=["lidar", "cluster-scaling", "calibrate", "detect", "fusion", "track", "tabletop", "tune", "fidelity"], help="what to benchmark")
     p.add_argument("--repeat", type=count, default=None,
                    help="runs per stage (default 7; 3 for cluster-scaling, 50 for detect, 100 "
                    "for fusion, 5 for track and tune)")
@@ -92,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
         SCALING_SIZES,
         format_calibrate_table,
         format_detect_table,
+        format_fidelity_table,
         format_fusion_table,
         format_scaling_table,
         format_table,
@@ -101,6 +102,7 @@ def run(args: argparse.Namespace) -> int:
         run_calibrate_bench,
         run_cluster_scaling,
         run_detect_bench,
+        run_fidelity_bench,
         run_fusion_bench,
         run_lidar_bench,
         run_tabletop_bench,
@@ -113,7 +115,10 @@ def run(args: argparse.Namespace) -> int:
     default = {"detect": 50, "fusion": 100, "track": 5, "cluster-scaling": 3,
                "tabletop": 5, "tune": 5}.get(args.target, 7)
     repeat = args.repeat if args.repeat is not None else default
-    if args.target == "tune":
+    if args.target == "fidelity":
+        result = run_fidelity_bench(repeat, progress=not args.quiet)
+        table = format_fidelity_table
+    elif args.target == "tune":
         result = run_tune_bench(repeat, trials=args.trials, frames_small=args.frames_small,
                                 frames_large=args.frames_large, memory=not args.no_memory,
                                 seed=args.seed, progress=not args.quiet)
