@@ -334,3 +334,38 @@ def test_a_bag_whose_clock_runs_backwards(tmp_path, file_run):
     bag = _bag(tmp_path, file_run, edit=back)
     with pytest.raises(BagError, match="clock runs backwards on /livox/lidar"):
         fidelity(bag, PARAMS)
+
+
+def test_track_ids_numbered_otherwise_agree_and_a_switch_is_found(tmp_path, file_run):
+    """The robot's 2D tracker numbers its tracks from 100 (a consistent mapping: no
+    difference); then, from one frame on, two tracks trade ids (a switch where it starts)."""
+    TRACKS = "/loki_1/preprocess/yolo_tracker"
+    counts = [len(m[3].detections) for m in bag_messages(file_run) if m[0] == TRACKS]
+    k_swap = next(k for k, n in enumerate(counts) if n >= 2 and k > 3)
+
+    def renumber(swap_from=None):
+        def edit(msgs):
+            k = 0
+            for t, _ty, _r, m in msgs:
+                if t != TRACKS:
+                    continue
+                for det in m.detections:
+                    det.id = str(int(det.id) + 100)
+                if swap_from is not None and k >= swap_from and len(m.detections) >= 2:
+                    a, b = m.detections[0].id, m.detections[1].id
+                    m.detections[0].id, m.detections[1].id = b, a
+                k += 1
+            return msgs
+        return edit
+
+    r = fidelity(_bag(tmp_path, file_run, "renumbered", edit=renumber()), PARAMS,
+                 nodes=["tracker_2d_node"])
+    assert r.agrees, [d.to_dict() for d in r.differences[:3]]
+    assert all(int(a) == int(b) + 100 for a, b in r.nodes["tracker_2d_node"].id_map.items())
+    r = fidelity(_bag(tmp_path, file_run, "swapped", edit=renumber(k_swap)), PARAMS,
+                 nodes=["tracker_2d_node"])
+    stamp = int(file_run.source.stamp_ns(k_swap))
+    diffs = _only(r, "tracker_2d_node")
+    assert diffs[0].stamp_ns == stamp and diffs[0].kind == "id_switch"
+    assert all(d.kind == "id_switch" for d in diffs)
+    assert set(r.nodes) == {"tracker_2d_node"}
