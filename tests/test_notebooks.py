@@ -24,6 +24,8 @@ EXPORTS = {
     "08_tabletop_recognition.ipynb": ["out/tabletop_params.yaml", "out/tabletop_model.skops",
                                       "out/output_1.yaml", "out/output_2.yaml",
                                       "out/output_3.yaml"],
+    "10_fidelity.ipynb": ["out/bags/sample_bag/metadata.yaml",
+                          "out/bags/robot_bag/metadata.yaml"],
     "09_export_params.ipynb": ["out/tuned_params.yaml"]
     + [f"out/tuned_params_{ns}_{f}" for ns in ("loki_1", "odin_1")
        for f in ("static_transform.txt", "joint.urdf")],
@@ -70,7 +72,7 @@ def _execute(nb, workdir: Path):
 
 
 def test_there_are_notebooks():
-    assert [p.name[:3] for p in NOTEBOOKS] == [f"{i:02d}_" for i in range(10)], NOTEBOOKS
+    assert [p.name[:3] for p in NOTEBOOKS] == [f"{i:02d}_" for i in range(11)], NOTEBOOKS
 
 
 def _driven(path: Path):
@@ -104,8 +106,8 @@ def _run(path: Path, workdir: Path) -> None:
 
 
 def test_notebooks_run_in_order_on_one_session(tmp_path):
-    """00 to 09 in one folder on one session: the widgets set in 01 to 08 are what 09 writes,
-    and only those lines of the params file change."""
+    """00 to 10 in one folder on one session: the widgets set in 01 to 08 are what 09 writes,
+    and only those lines of the params file change (10 replays bags and writes no params)."""
     import subprocess
     import sys
 

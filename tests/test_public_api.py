@@ -182,4 +182,4 @@ def test_every_cli_command_is_registered():
 
     sub = next(a for a in build_parser()._actions if a.dest == "command")
     assert set(sub.choices) == {"sim", "lidar", "params", "demo", "calibrate", "detect", "bench",
-                                "fuse", "mot-eval", "track", "tabletop", "export", "run", "lab", "eval", "tune"}
+                                "fuse", "mot-eval", "track", "tabletop", "export", "run", "lab", "eval", "tune", "fidelity"}

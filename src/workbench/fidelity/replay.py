@@ -35,7 +35,6 @@ import os
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -92,7 +91,8 @@ class Difference:
     why: str = ""
 
     def to_dict(self) -> dict:
-        return {"node": self.node, "stamp_ns": self.stamp_ns, "frame": self.frame,
+        return {"node": self.node, "role": self.role, "stamp_ns": self.stamp_ns,
+                "frame": self.frame,
                 "kind": self.kind, "details": _jsonable(self.details), "cause": self.cause,
                 "why": self.why}
 
@@ -129,12 +129,21 @@ class FidelityReport:
     replay: dict
     tolerance: Tolerance
     notes: list[str] = field(default_factory=list)
-    #: ``{role: {stamp: (deployed, workbench)}}`` decoded messages, for drawing
+    #: ``{node: {stamp: (deployed, workbench)}}`` the decoded messages, for drawing
     messages: dict = field(default_factory=dict, repr=False)
+    #: header stamp -> the input frame (the bag's cloud message) of that stamp
+    frames: dict[int, int] = field(default_factory=dict, repr=False)
+    #: the image size of the 2D nodes' pixels (the bag's camera), when known
+    image_size: tuple[int, int] | None = None
 
     @property
     def agrees(self) -> bool:
         return not self.differences
+
+    def difference(self, node: str, stamp_ns: int) -> Difference | None:
+        """The difference of ``node`` at ``stamp_ns`` (None: they agree there)."""
+        return next((d for d in self.differences if d.node == node and d.stamp_ns == stamp_ns),
+                    None)
 
     def by_node(self) -> dict[str, list[Difference]]:
         out: dict[str, list[Difference]] = {}
@@ -648,6 +657,7 @@ def fidelity(bag_path: str | os.PathLike, params: str | os.PathLike, namespace: 
         reports: dict[str, NodeReport] = {}
         diffs: list[Difference] = []
         messages: dict = {}
+        explain_s = 0.0
         for role in tqdm([r for r in COMPARED if r in present], desc="fidelity",
                          disable=not progress, unit="node"):
             name = graph.names[role]
@@ -656,7 +666,7 @@ def fidelity(bag_path: str | os.PathLike, params: str | os.PathLike, namespace: 
             d_all = deployed[role]
             nr = NodeReport(name, role, where[role])
             stamps_r = sorted(set(d_all) | {s for s, v in w_all.items() if v is not None})
-            messages[role] = {s: (d_all[s].value if s in d_all else None, w_all.get(s))
+            messages[name] = {s: (d_all[s].value if s in d_all else None, w_all.get(s))
                               for s in stamps_r}
             ids: dict[str, str] = {}
             variants: dict[str, dict[int, Any]] = {}
@@ -675,25 +685,31 @@ def fidelity(bag_path: str | os.PathLike, params: str | os.PathLike, namespace: 
                 nr.only_deployed += kind == "extra_in_bag"
                 nr.only_workbench += kind == "missing_in_bag"
                 diff = Difference(name, role, s, rep.frame_of(s), kind, det)
+                t0 = time.perf_counter()
                 _explain(diff, rep, role, d, in_bag.get(role, {}), variants, late, where, tol)
+                explain_s += time.perf_counter() - t0
                 diffs.append(diff)
             nr.id_map = dict(ids)
             reports[name] = nr
         missing = [r for r in wanted if r not in present]
         for r in missing:
             notes.append(f"{graph.names[r]}: {where[r]} is not in the bag (not compared)")
-        seconds = time.perf_counter() - t_start
+        total = time.perf_counter() - t_start
+        seconds = total - explain_s  # the replay and comparison, not the causes' re-runs
         n = len(stamps)
         rate = (n - 1) / ((stamps[-1] - stamps[0]) / 1e9) if n > 1 and stamps[-1] > stamps[0] \
             else None
         fps = n / seconds if seconds > 0 else None
         replay = {"frames": n, "seconds": round(seconds, 3),
+                  "explain_seconds": round(explain_s, 3), "total_seconds": round(total, 3),
                   "fps": None if fps is None else round(fps, 2),
                   "bag_rate_hz": None if rate is None else round(rate, 3),
                   "real_time_factor": None if rate is None or fps is None else
                   round(fps / rate, 2)}
+        cam = rep.src.camera(0) if len(rep.src) else None
         return FidelityReport(str(bag_path), str(params), graph.namespace, reports, diffs,
-                              params_diff, replay, tol, notes, messages)
+                              params_diff, replay, tol, notes, messages, dict(rep.frames),
+                              None if cam is None else (int(cam.width), int(cam.height)))
     finally:
         bag.close()
 
@@ -725,12 +741,12 @@ def _explain(diff: Difference, rep: _Replay, role: str, d, bag_values: Mapping, 
     s = diff.stamp_ns
     g = rep.g
     if diff.kind == "missing_in_bag":
-        for down in _DOWNSTREAM.get(role, ()):
-            if s in rep.deployed.get(down, {}):
-                diff.cause = "dropped"
-                diff.why = (f"no {where[role]} message at this stamp, but "
-                            f"{where[down]} has one computed from it")
-                return
+        downs = [where[d] for d in _DOWNSTREAM.get(role, ()) if s in rep.deployed.get(d, {})]
+        if downs:
+            diff.cause = "dropped"
+            diff.why = (f"no {where[role]} message at this stamp, but {', '.join(downs)} "
+                        f"{'has' if len(downs) == 1 else 'have'} one computed from it")
+            return
     if diff.kind == "missing_in_bag" and role == "matcher":
         b = rep.deployed.get("cluster", {}).get(s)
         p = rep.deployed.get("projection", {}).get(s)
@@ -810,6 +826,3 @@ def _summary(details: list[dict]) -> str:
             parts.append(k.replace("_", " "))
     return "; ".join(parts)
 
-
-def default_out(bag: str | os.PathLike) -> Path:
-    return Path("out") / "fidelity" / Path(bag).name

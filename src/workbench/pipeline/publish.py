@@ -360,12 +360,13 @@ def _transform(ts, T: np.ndarray, stamp: int, parent: str, child: str):
             rotation=t["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w)))
 
 
-def write_messages(path: str | os.PathLike, messages, *, storage: str = "sqlite3",
+def write_messages(path: str | os.PathLike, messages, *, storage: str = "mcap",
                    overwrite: bool = False, typestore=None) -> Path:
     """Write ``(topic, type, receive ns, message)`` as a ROS 2 bag folder ``path``.
 
     The bag is written beside ``path`` and moved into place when complete: a failure leaves
-    no half-written bag (and an existing one is replaced only with ``overwrite``).
+    no half-written bag. An existing bag folder (one holding ``metadata.yaml`` and nothing but
+    its storage files) is replaced only with ``overwrite``; anything else at ``path`` never.
     """
     import shutil
     import tempfile
@@ -380,6 +381,9 @@ def write_messages(path: str | os.PathLike, messages, *, storage: str = "sqlite3
     path = Path(path)
     if path.exists() and not overwrite:
         raise OutputError(f"{path} exists (give --overwrite to replace it)")
+    if path.exists() and not _is_bag_folder(path):
+        raise OutputError(f"{path} exists and is not a bag folder (metadata.yaml and its "
+                          ".db3 / .mcap files): not replaced")
     if not path.parent.is_dir():
         raise OutputError(f"{path.parent}: the folder does not exist")
     ts = typestore or rosmsgs.typestore()
@@ -393,14 +397,21 @@ def write_messages(path: str | os.PathLike, messages, *, storage: str = "sqlite3
                     conns[topic] = w.add_connection(topic, ty, typestore=ts)
                 w.write(conns[topic], int(t_ns), ts.serialize_cdr(msg, ty))
         if path.exists():
-            shutil.rmtree(path) if path.is_dir() else path.unlink()
+            shutil.rmtree(path)
         os.replace(work, path)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return path
 
 
-def write_bag(run, path, *, storage: str = "sqlite3", inputs: bool = False,
+def _is_bag_folder(path: Path) -> bool:
+    if not path.is_dir() or not (path / "metadata.yaml").is_file():
+        return False
+    return all(f.name == "metadata.yaml" or f.suffix in (".db3", ".mcap", ".zstd")
+               or f.name.endswith(("-shm", "-wal")) for f in path.iterdir())
+
+
+def write_bag(run, path, *, storage: str = "mcap", inputs: bool = False,
               overwrite: bool = False) -> Path:
     """Write a run's outputs (and, ``inputs``, its data) as a ROS 2 bag (:func:`bag_messages`)."""
     from ..io import rosmsgs

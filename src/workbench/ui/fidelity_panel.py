@@ -19,7 +19,7 @@ import ipywidgets as w
 from ..errors import WorkbenchError
 from ..fidelity import CAUSES, Difference, FidelityReport
 
-__all__ = ["FidelityPanel", "frame_label"]
+__all__ = ["FidelityPanel", "frame_label", "table_text"]
 
 _RED = "#d62728"
 _GREEN = "#2ca02c"
@@ -39,21 +39,11 @@ def frame_label(stamp_ns: int, frame: int | None, diff: Difference | None,
     return f"{where} · {stamp_ns / 1e9:.3f} s · {state}"
 
 
-def _frame_index(report: FidelityReport) -> dict[int, int]:
-    """Stamp -> input frame index, as far as the report tells it.
-
-    A difference carries its frame; the report has no frame of an agreeing message. When the
-    stamps of every node together are as many as the bag's frames (a node published one
-    message per input frame, as ``tracker_2d_node`` does on a camera stamped with the clouds)
-    and their order gives each difference its own frame, that order numbers the rest.
-    """
-    index = {d.stamp_ns: d.frame for d in report.differences if d.frame is not None}
-    every = sorted({s for m in report.messages.values() for s in m})
-    if len(every) == report.replay.get("frames"):
-        order = {s: k for k, s in enumerate(every)}
-        if all(order.get(s) == k for s, k in index.items()):
-            return order
-    return index
+def table_text(rows: list[list[str]]) -> str:
+    """``report.table()`` as aligned plain text (one line a row, the header first)."""
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    return "\n".join("  ".join(c.ljust(n) for c, n in zip(r, widths, strict=True)).rstrip()
+                     for r in rows)
 
 
 class FidelityPanel:
@@ -91,13 +81,12 @@ class FidelityPanel:
             raise WorkbenchError("FidelityPanel: the report compared no node")
         self.report = report
         self._diffs: dict[tuple[str, int], Difference] = {
-            (d.node, d.stamp_ns): d for d in report.differences}
+            (d.node, d.stamp_ns): d for d in report.differences}  # report.difference, indexed
         by = report.by_node()
         if node is None:
             node = next((n for n in report.nodes if n in by), next(iter(report.nodes)))
         self._check_node(node)
         self._busy = False
-        self._frame_index: dict[int, int] | None = None
 
         self.summary = w.HTML(self._summary_html())
         self.summary.add_class("wb-fidelity-summary")
@@ -145,7 +134,7 @@ class FidelityPanel:
     def stamps(self, node: str) -> list[int]:
         """``node``'s header stamps in time order: every message either side published."""
         self._check_node(node)
-        return sorted(self.report.messages.get(self.report.nodes[node].role, {}))
+        return sorted(self.report.messages.get(node, {}))
 
     def select(self, node: str, stamp_ns: int | None = None) -> Difference | None:
         """Show ``node`` at ``stamp_ns`` (default: its worst difference, else its first
@@ -168,10 +157,8 @@ class FidelityPanel:
                                  f"({', '.join(self.report.nodes)})")
 
     def _frame_of(self, stamp: int) -> int | None:
-        """The input frame index of a stamp, where the report tells it (else None)."""
-        if self._frame_index is None:
-            self._frame_index = _frame_index(self.report)
-        return self._frame_index.get(stamp)
+        """The input frame (the bag's cloud message) of a stamp (None: no cloud has it)."""
+        return self.report.frames.get(stamp)
 
     def _frame_options(self, node: str) -> list[tuple[str, int]]:
         stamps = self.stamps(node)

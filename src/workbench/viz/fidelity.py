@@ -43,17 +43,22 @@ def plot_fidelity_frame(report, node: str, stamp_ns: int | None = None, *,
     worst frame, else its first message)."""
     import matplotlib.pyplot as plt
 
+    from ..errors import WorkbenchError
+
+    if node not in report.nodes:
+        raise WorkbenchError(f"{node}: not a node of the report ({', '.join(report.nodes)})")
     nr = report.nodes[node]
-    msgs = report.messages.get(nr.role, {})
+    msgs = report.messages.get(node, {})
     if stamp_ns is None:
         stamp_ns = worst_stamp(report, node)
     if stamp_ns is None and msgs:
         stamp_ns = next(iter(msgs))
+    if stamp_ns is not None and stamp_ns not in msgs:
+        raise WorkbenchError(f"{node} has no message stamped {stamp_ns} ns")
     d, w = msgs.get(stamp_ns, (None, None))
     if ax is None:
         _, ax = plt.subplots(figsize=(6, 5))
-    diff = next((x for x in report.differences if x.node == node and x.stamp_ns == stamp_ns),
-                None)
+    diff = None if stamp_ns is None else report.difference(node, stamp_ns)
     title = f"{node} at {0 if stamp_ns is None else stamp_ns / 1e9:.3f} s: " + (
         "agrees" if diff is None else f"{diff.kind} ({diff.cause})")
     if nr.role == "preprocess":
@@ -63,12 +68,15 @@ def plot_fidelity_frame(report, node: str, stamp_ns: int | None = None, *,
         b = np.zeros((0, 3)) if w is None else w
         c = compare_clouds(a, b, report.tolerance)
         both = a[:: max(1, len(a) // 20000)]
-        ax.scatter(both[:, 0], both[:, 1], s=0.5, c="#bbbbbb", label="cloud (robot)")
+        if len(both):
+            ax.scatter(both[:, 0], both[:, 1], s=0.5, c="#bbbbbb", label="cloud (robot)")
         for pts, col, lab in ((c["only_deployed"], ROBOT, "only the robot's"),
                               (c["only_workbench"], WORKBENCH, "only the workbench's")):
             if len(pts):
                 ax.scatter(pts[:, 0], pts[:, 1], s=4, c=col, label=f"{lab} ({len(pts)})")
-        return _finish_bev(ax, None, True, title, 9)
+        _finish_bev(ax, None, False, title, 9)
+        _legend(ax)
+        return ax
     if nr.role in ("projection", "tracker_2d"):
         for b, col, dashed, lab in ((d, ROBOT, False, "robot"), (w, WORKBENCH, True,
                                                                   "workbench")):
@@ -78,25 +86,53 @@ def plot_fidelity_frame(report, node: str, stamp_ns: int | None = None, *,
                 ax.add_patch(Rectangle((x1, y1), x2 - x1, y2 - y1, fill=False, edgecolor=col,
                                        linestyle="--" if dashed else "-",
                                        label=lab if i == 0 else None))
-        ax.set_xlim(0, 640)
-        ax.set_ylim(480, 0)
+        width, height = report.image_size or (640, 480)
+        _labels(ax, d, w, diff, two_d=True)
+        ax.set_xlim(0, width)
+        ax.set_ylim(height, 0)
         ax.set_aspect("equal")
         ax.set_xlabel("u (px)")
         ax.set_ylabel("v (px)")
-        ax.legend(loc="upper right", fontsize=7)
+        _legend(ax)
         ax.set_title(title, fontsize=9)
         return ax
     for b, col, dashed, lab in ((d, ROBOT, False, "robot"), (w, WORKBENCH, True,
                                                               "workbench")):
         for i, box in enumerate(_boxes(b)):
             _draw_box(ax, box, col, dashed, lab if i == 0 else None)
+    _labels(ax, d, w, diff, two_d=False)
     pts = [x.center[:, :2] for x in (d, w) if x is not None and len(x)]
     if pts:
         p = np.vstack(pts)
         lo, hi = p.min(0) - 1.5, p.max(0) + 1.5
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
-    return _finish_bev(ax, None, True, title, 9)
+    _finish_bev(ax, None, False, title, 9)
+    _legend(ax)
+    return ax
+
+
+def _legend(ax: Axes) -> None:
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="upper right", fontsize=7)
+
+
+def _labels(ax: Axes, d, w, diff, *, two_d: bool) -> None:
+    """The class and score of the boxes a label or score difference names, both sides."""
+    if diff is None:
+        return
+    for x in diff.details:
+        if x["kind"] not in ("label", "score"):
+            continue
+        i, j = x.get("deployed"), x.get("workbench")
+        for b, k, col, dy in ((d, i, ROBOT, 1), (w, j, WORKBENCH, -1)):
+            if b is None or k is None or k >= len(b):
+                continue
+            c = b.center[k]
+            off = (0, -12 * dy) if two_d else (0, 0.35 * dy)
+            ax.annotate(f"{b.label[k] or '-'} {b.score[k]:.2f}", (c[0], c[1]),
+                        xytext=(c[0] + off[0], c[1] + off[1]), color=col, fontsize=8,
+                        ha="center")
 
 
 def save_worst_frames(report, folder: str | Path) -> list[str]:
