@@ -369,3 +369,20 @@ def test_track_ids_numbered_otherwise_agree_and_a_switch_is_found(tmp_path, file
     assert diffs[0].stamp_ns == stamp and diffs[0].kind == "id_switch"
     assert all(d.kind == "id_switch" for d in diffs)
     assert set(r.nodes) == {"tracker_2d_node"}
+
+
+def test_a_bag_recorded_under_other_topic_names(tmp_path, file_run):
+    """The clusters recorded as /robot/clusters: not compared until --topics maps them."""
+    renamed = _bag(tmp_path, file_run, "renamed", edit=lambda ms: [
+        ("/robot/clusters" if t == CLUSTERS else t, ty, r, m) for t, ty, r, m in ms])
+    r = fidelity(renamed, PARAMS)
+    assert "clustering_node" not in r.nodes
+    assert any(CLUSTERS in n and "not in the bag" in n for n in r.notes)
+    (tmp_path / "topics.yaml").write_text("clustering_node: /robot/clusters\n")
+    p = _cli("fidelity", "--bag", renamed, "--params", PARAMS, "--topics", "topics.yaml",
+             "--nodes", "clustering_node", "--out", "rep", "--json", "--no-progress",
+             cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(p.stdout)
+    assert doc["agrees"] and doc["nodes"]["clustering_node"]["topic"] == "/robot/clusters"
+    assert doc["nodes"]["clustering_node"]["compared"] >= 5

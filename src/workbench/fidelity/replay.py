@@ -65,9 +65,6 @@ CAUSES = {
     "unexplained": "no checked cause explains it (params in the bag, the deployed defects, "
                    "dropped or reordered messages, the matcher's skip, RANSAC)",
 }
-_UPSTREAM = {"cluster": "preprocess", "map_lookup": "cluster", "projection": "cluster",
-             "matcher": "cluster", "tracker_3d_clusters": "cluster",
-             "tracker_3d_matches": "matcher", "tracker_2d": "detector"}
 _DOWNSTREAM = {"preprocess": ("cluster",),
                "cluster": ("projection", "matcher", "map_lookup", "tracker_3d_clusters"),
                "projection": ("matcher",), "matcher": ("tracker_3d_matches",),
@@ -640,7 +637,9 @@ def fidelity(bag_path: str | os.PathLike, params: str | os.PathLike, namespace: 
         notes: list[str] = []
         deployed: dict[str, dict[int, _Msg]] = {}
         late: dict[str, set[int]] = {}
-        for role in [*present, *(["detector"] if where.get("detector") in types else [])]:
+        needed = _with_upstream(present)
+        in_bag_roles = [r for r in needed if r in where and where[r] in types]
+        for role in [*in_bag_roles, *(["detector"] if where.get("detector") in types else [])]:
             deployed[role], lt, n = _read_topic(bag, role, where[role])
             late[role] = set(lt)
             notes += n
@@ -658,11 +657,13 @@ def fidelity(bag_path: str | os.PathLike, params: str | os.PathLike, namespace: 
         diffs: list[Difference] = []
         messages: dict = {}
         explain_s = 0.0
-        for role in tqdm([r for r in COMPARED if r in present], desc="fidelity",
-                         disable=not progress, unit="node"):
+        for role in tqdm([r for r in COMPARED if r in needed and r in graph.names],
+                         desc="fidelity", disable=not progress, unit="node"):
             name = graph.names[role]
             w_all = rep.compute(role)
-            rep.iso[role] = w_all
+            rep.iso[role] = w_all  # an input of the nodes after it
+            if role not in present:
+                continue
             d_all = deployed[role]
             nr = NodeReport(name, role, where[role])
             stamps_r = sorted(set(d_all) | {s for s, v in w_all.items() if v is not None})
@@ -712,6 +713,23 @@ def fidelity(bag_path: str | os.PathLike, params: str | os.PathLike, namespace: 
                               None if cam is None else (int(cam.width), int(cam.height)))
     finally:
         bag.close()
+
+
+_INPUTS = {"cluster": ("preprocess",), "map_lookup": ("cluster",), "projection": ("cluster",),
+           "matcher": ("cluster", "projection"), "tracker_3d_clusters": ("cluster",),
+           "tracker_3d_matches": ("matcher",), "tracker_2d": ()}
+
+
+def _with_upstream(roles: Sequence[str]) -> list[str]:
+    """``roles`` and every node whose output they read (the replay computes those too)."""
+    out = set(roles)
+    todo = list(roles)
+    while todo:
+        for up in _INPUTS.get(todo.pop(), ()):
+            if up not in out:
+                out.add(up)
+                todo.append(up)
+    return [r for r in COMPARED if r in out]
 
 
 def _id_switches(d, w, ids: dict[str, str], tol: Tolerance, role: str) -> list[dict]:
