@@ -3,6 +3,9 @@ per track."""
 
 from __future__ import annotations
 
+import statistics
+import time
+
 from tqdm.auto import tqdm
 
 from ..errors import WorkbenchError
@@ -152,6 +155,7 @@ def run_track_bench(repeat: int = 5, *, max_age: int = 1, min_hits: int = 3,
     import numpy as np
 
     from ..io.shared import shared_path
+    from ..track import runs
     from ..track.sort import Sort
 
     repeat = int(repeat)
@@ -192,12 +196,28 @@ def run_track_bench(repeat: int = 5, *, max_age: int = 1, min_hits: int = 3,
             elif len(fa):
                 diff = max(diff, float(np.abs(fa[:, :4] - fb[:, :4]).max()))
         tracks += len(ids)
+    others = {}
+    with tqdm(total=len(OTHER_TRACKERS) * repeat, desc="bench track (others)", unit="run",
+              disable=not progress) as bar:
+        for kind in OTHER_TRACKERS:
+            times = []
+            for _ in range(repeat):
+                t0 = time.perf_counter()
+                for frames in seqs:
+                    t = runs.tracker_2d(kind)
+                    for d in frames:
+                        t.update(d)
+                times.append((time.perf_counter() - t0) * 1e3)
+                bar.update()
+            ms = statistics.median(times)
+            others[kind] = {"fps": round(n_frames / (ms / 1e3), 1),
+                            "vs_reference": round(ref_ms / ms, 3)}
     return {
         "repeat": repeat, "sequences": len(files), "frames": n_frames, "tracks": tracks,
         "rows": rows, "ours_fps": round(n_frames / (ours_ms / 1e3), 1),
         "reference_fps": round(n_frames / (ref_ms / 1e3), 1),
         "speedup": round(ref_ms / ours_ms, 3), "same_tracks": bool(same and diff <= 1e-6),
-        "max_box_diff": diff,
+        "max_box_diff": diff, "others": others,
     }  # fmt: skip
 
 
@@ -211,4 +231,12 @@ def format_track_table(result: dict) -> str:
         f"  ({result['speedup']:.2f}x)",
         f"{result['tracks']} tracks, {result['rows']} rows; same tracks: {result['same_tracks']} "
         f"(max box difference {result['max_box_diff']:.2e} px)",
+        *[f"{_NAMES[k]:<40}{v['fps']:10.1f} frames/s  ({v['vs_reference']:.2f}x the "
+          "straightforward SORT)" for k, v in result.get("others", {}).items()],
     ])  # fmt: skip
+
+
+#: The trackers timed beside SORT (their defaults; DeepSORT motion only).
+OTHER_TRACKERS = ("deepsort", "bytetrack", "ocsort")
+_NAMES = {"deepsort": "DeepSORT (motion only, deployed keys)", "bytetrack": "ByteTrack",
+          "ocsort": "OC-SORT"}

@@ -6,6 +6,8 @@
         [--max-iou-distance 0.9] [--matching-threshold 0.2] [--budget 10]
         [--metric euclidean|cosine] [--motion-weight 0] [--output-box state|detection]
         [--images DIR [--encoder model.onnx]] --out res.txt [--json]
+    workbench track --det det.txt --tracker bytetrack|ocsort [--param KEY=VALUE ...]
+        --out res.txt [--json]
 
 Reads the detections (``workbench.io.mot``), runs the tracker over every frame from 1 to
 the last frame of the file (frames without detections included), and writes the tracks
@@ -16,7 +18,10 @@ each crop, or the ONNX re-identification model of ``--encoder``; a frame whose i
 is missing is tracked by motion only and counted. ``--json`` prints ``{"frames",
 "tracks", "rows", "ms", "skipped_nan", ...}`` with ``ms`` the tracking compute time
 (file reading and writing excluded; with ``--images`` image decoding excluded, the
-encoder included). Exit 2 with one line on a bad file or argument.
+encoder included). ByteTrack's and OC-SORT's keys (``--param``) are their schemas'
+(:mod:`workbench.params.trackers`: names, ranges, a did-you-mean for a misspelt key); both
+read the confidences as scores in [0, 1] and refuse a file with one outside, naming its frame.
+Exit 2 with one line on a bad file or argument.
 """
 
 from __future__ import annotations
@@ -31,7 +36,8 @@ import numpy as np
 from ..errors import WorkbenchError
 from .args import InPath, OutFile, count, finite, nonneg_float, nonneg_int, probability
 
-__all__ = ["DEEPSORT_DEFAULTS", "SORT_DEFAULTS", "make_tracker", "register", "run", "track_table"]
+__all__ = ["DEEPSORT_DEFAULTS", "SORT_DEFAULTS", "make_tracker", "register", "run", "track_table",
+           "tracker_params"]
 
 SORT_DEFAULTS = {"max_age": 1, "min_hits": 3, "iou_threshold": 0.3}
 """SORT's published settings."""
@@ -46,12 +52,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``track`` sub-command."""
     p = sub.add_parser(
         "track",
-        help="track the detections of a MOT txt file (SORT or DeepSORT)",
-        description="Run SORT or DeepSORT over a MOT challenge det.txt and write the tracks as MOT txt.",
+        help="track the detections of a MOT txt file (SORT, DeepSORT, ByteTrack, OC-SORT)",
+        description="Run SORT, DeepSORT, ByteTrack or OC-SORT over a MOT challenge det.txt and "
+        "write the tracks as MOT txt.",
     )
     p.add_argument("--det", type=InPath, required=True, help="MOT detections (det.txt)")
-    p.add_argument("--tracker", choices=("sort", "deepsort"), default="sort",
-                   help="tracker (default sort)")  # fmt: skip
+    p.add_argument("--tracker", choices=("sort", "deepsort", "bytetrack", "ocsort"),
+                   default="sort", help="tracker (default sort)")  # fmt: skip
+    p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
+                   help="bytetrack, ocsort: a key of the tracker's schema (repeatable), e.g. "
+                   "track_activation_threshold=0.6, det_thresh=0.6, use_byte=true")
     p.add_argument("--max-age", type=nonneg_int, default=None,
                    help="frames a track may go unmatched (sort 1, deepsort 30)")  # fmt: skip
     p.add_argument("--min-hits", type=nonneg_int, default=None, help="sort: matches before a track is output (3)")
@@ -90,8 +100,22 @@ def make_tracker(tracker: str = "sort", encoder=None, **options):
     from ..track.deepsort2d import DeepSort
     from ..track.sort import Sort
 
+    if tracker in ("bytetrack", "ocsort"):
+        from ..track import runs
+
+        given = sorted(k for k, v in options.items() if v is not None and k != "params")
+        if given:
+            flags = ", ".join("--" + k.replace("_", "-") for k in given)
+            raise WorkbenchError(f"{flags}: not an option of --tracker {tracker} (give its "
+                                 "keys with --param KEY=VALUE)")
+        if encoder is not None:
+            raise WorkbenchError("--images / --encoder: appearance is used by --tracker "
+                                 "deepsort only")
+        return runs.tracker_2d(tracker, tracker_params(tracker, options.get("params") or {}))
+    options.pop("params", None)
     if tracker not in ("sort", "deepsort"):
-        raise WorkbenchError(f"tracker must be 'sort' or 'deepsort', got {tracker!r}")
+        raise WorkbenchError(f"tracker must be one of sort, deepsort, bytetrack, ocsort, got "
+                             f"{tracker!r}")
     defaults = SORT_DEFAULTS if tracker == "sort" else DEEPSORT_DEFAULTS
     given = {k: v for k, v in options.items() if v is not None}
     wrong = sorted(set(given) - set(defaults))
@@ -122,6 +146,49 @@ def make_tracker(tracker: str = "sort", encoder=None, **options):
     if not 0.0 <= opts["motion_weight"] <= 1.0:
         raise WorkbenchError(f"--motion-weight must be in [0, 1], got {opts['motion_weight']}")
     return DeepSort(encoder=encoder, **opts)
+
+
+def tracker_params(tracker: str, values: dict):
+    """The schema of ``tracker`` (bytetrack, ocsort) with ``values`` (text values read as
+    the key's type); a ParamsError names a key or value the schema refuses."""
+    from ..params.trackers import TRACKER_SCHEMAS
+
+    schema = TRACKER_SCHEMAS[tracker]
+    return schema.from_dict({k: _typed(schema, k, v) for k, v in values.items()})
+
+
+def _typed(schema, key: str, text):
+    """``text`` as the type of ``key`` (left as it is for an unknown key: the schema names it)."""
+    from ..params.schema import specs
+
+    if not isinstance(text, str):
+        return text
+    spec = next((x for x in specs(schema) if key in (x.name, x.field)), None)
+    if spec is None:
+        return text
+    try:
+        if spec.type is bool:
+            low = text.strip().lower()
+            if low not in ("true", "false", "1", "0", "yes", "no"):
+                raise ValueError(text)
+            return low in ("true", "1", "yes")
+        if spec.type is int:
+            return int(text)
+        if spec.type is float:
+            return float(text)
+    except ValueError:
+        raise WorkbenchError(f"--param {key}={text}: expected a {spec.type.__name__}") from None
+    return text
+
+
+def _key_values(items: list[str]) -> dict:
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise WorkbenchError(f"--param {item!r}: expected KEY=VALUE")
+        out[key.strip()] = value.strip()
+    return out
 
 
 def track_table(table, *, tracker: str = "sort", images: Path | None = None, encoder=None,
@@ -166,7 +233,11 @@ def track_table(table, *, tracker: str = "sort", images: Path | None = None, enc
     out, ms, missing = [], 0.0, 0
     if images is None:
         t0 = time.perf_counter()
-        out = [trk.update(dets[bounds[k]:bounds[k + 1]]) for k in range(n_frames)]
+        for k in range(n_frames):
+            try:
+                out.append(trk.update(dets[bounds[k]:bounds[k + 1]]))
+            except WorkbenchError as exc:  # a score outside [0, 1]: name the frame
+                raise WorkbenchError(f"frame {k + 1}: {exc}") from None
         ms = (time.perf_counter() - t0) * 1e3
     else:
         from tqdm.auto import tqdm
@@ -202,11 +273,15 @@ def run(args: argparse.Namespace) -> int:
     """Handler of ``workbench track``; returns the exit code."""
     from ..io.mot import read_mot, write_mot
 
+    params = _key_values(args.param)
+    if params and args.tracker not in ("bytetrack", "ocsort"):
+        raise WorkbenchError(f"--param: for --tracker bytetrack or ocsort (--tracker "
+                             f"{args.tracker} has its own flags)")
     options = {"max_age": args.max_age, "min_hits": args.min_hits, "iou_threshold": args.iou_threshold,
                "n_init": args.n_init, "max_iou_distance": args.max_iou_distance,
                "matching_threshold": args.matching_threshold, "budget": args.budget,
                "metric": args.metric, "motion_weight": args.motion_weight,
-               "output_box": args.output_box}  # fmt: skip
+               "output_box": args.output_box, "params": params}  # fmt: skip
     encoder = None
     if args.encoder is not None:
         if args.images is None:

@@ -40,11 +40,12 @@ from .sort import Sort
 from .tracker3d import DeployedTracker3D, Tracker3D
 
 __all__ = ["KINDS_2D", "KINDS_3D", "SORT_PUBLISHED", "Sequence2D", "Sequence3D",
-           "evaluate_3d", "run_2d", "run_3d", "score_tracks_2d", "sequence_from_mot",
+           "compare_trackers_2d", "evaluate_3d", "run_2d", "run_3d", "score_tracks_2d",
+           "sequence_from_mot",
            "sequence_from_recording", "sweep_max_age_n_init", "tracker_2d", "tracker_3d",
            "truth_3d_frames"]  # fmt: skip
 
-KINDS_2D = ("sort", "deepsort")
+KINDS_2D = ("sort", "deepsort", "bytetrack", "ocsort")
 KINDS_3D = ("deployed", "improved")
 SORT_PUBLISHED = {"max_age": 1, "min_hits": 3, "iou_threshold": 0.3}
 """SORT's published settings (Bewley et al. 2016)."""
@@ -183,14 +184,33 @@ def _values(params, keys: Sequence[str]) -> dict:
 
 
 def tracker_2d(kind: str = "deepsort", params=None, *, encoder=None, **overrides):
-    """A 2D tracker: ``"sort"`` (SORT's published settings) or ``"deepsort"`` (deep_sort's
+    """A 2D tracker: ``"sort"`` (SORT's published settings), ``"deepsort"`` (deep_sort's
     tracker with ``tracker_2d_node``'s keys from ``params``, a
-    :class:`~workbench.params.schema.Tracker2DParams`; its defaults when None).
+    :class:`~workbench.params.schema.Tracker2DParams`; its defaults when None),
+    ``"bytetrack"`` or ``"ocsort"`` (``params`` a
+    :class:`~workbench.params.trackers.ByteTrackParams` / ``OCSortParams``).
 
     ``overrides`` replace settings (``max_age``, ``n_init``... for DeepSORT, validated by the
     schema; ``max_age``, ``min_hits``, ``iou_threshold`` for SORT)."""
     if kind == "sort":
         return Sort(**{**SORT_PUBLISHED, **overrides})
+    if kind in ("bytetrack", "ocsort"):
+        from ..params.trackers import TRACKER_SCHEMAS
+
+        schema = TRACKER_SCHEMAS[kind]
+        p = params if params is not None else schema()
+        if not isinstance(p, schema):
+            raise WorkbenchError(f"tracker_2d {kind}: params must be a {schema.__name__}, got "
+                                 f"{type(p).__name__}")
+        if overrides:
+            p = replace(p, **overrides)  # ParamsError: a value the schema refuses
+        if kind == "bytetrack":
+            from .bytetrack import ByteTrack
+
+            return ByteTrack(**p.tracker_kwargs())
+        from .ocsort import OCSort
+
+        return OCSort(**p.tracker_kwargs())
     if kind != "deepsort":
         raise WorkbenchError(f"tracker_2d: kind must be one of {KINDS_2D}, got {kind!r}")
     from ..params.schema import Tracker2DParams
@@ -203,7 +223,8 @@ def tracker_2d(kind: str = "deepsort", params=None, *, encoder=None, **overrides
 
 
 def tracker_3d(kind: str = "deployed", params=None, *, affinity: str = "centre",
-               max_distance: float = 1.0, **overrides):  # fmt: skip
+               max_distance: float = 1.0, low_confidence: float | None = None,
+               **overrides):  # fmt: skip
     """A 3D tracker from a 3D tracker node's params (``Tracker3DClustersParams`` or
     ``Tracker3DMatchesParams``; the clusters node's defaults when None).
 
@@ -211,7 +232,8 @@ def tracker_3d(kind: str = "deployed", params=None, *, affinity: str = "centre",
     defects (yaw lost, class from the first hypothesis); ``"improved"``:
     :class:`~workbench.track.Tracker3D` (yaw kept, ``affinity`` / ``max_distance``, class
     voted) with the node's ``max_age`` and ``n_init``, coasting tracks output as the node
-    does. ``overrides`` replace node keys (validated by the schema)."""
+    does; ``low_confidence``: ByteTrack's two stages (see :class:`Tracker3D`).
+    ``overrides`` replace node keys (validated by the schema)."""
     from ..params.schema import Tracker3DClustersParams
 
     p = params if params is not None else Tracker3DClustersParams()
@@ -222,7 +244,8 @@ def tracker_3d(kind: str = "deployed", params=None, *, affinity: str = "centre",
                                                "matching_threshold", "budget")))  # fmt: skip
     if kind == "improved":
         return Tracker3D(affinity, max_distance=max_distance, max_age=p.max_age,
-                         n_init=max(int(p.n_init), 1), return_coasting=True)  # fmt: skip
+                         n_init=max(int(p.n_init), 1), return_coasting=True,
+                         low_confidence=low_confidence)  # fmt: skip
     raise WorkbenchError(f"tracker_3d: kind must be one of {KINDS_3D}, got {kind!r}")
 
 
@@ -281,6 +304,22 @@ def score_tracks_2d(seq: Sequence2D, tracks: Sequence[np.ndarray], iou_threshold
     s.update(hota=h.hota, deta=h.deta, assa=h.assa, loca=h.loca,
              class_kept=kept / pairs if pairs else None, class_pairs=pairs, tracks=len(ids))  # fmt: skip
     return s
+
+
+def compare_trackers_2d(seq: Sequence2D, kinds: Sequence[str] = KINDS_2D, *,
+                        params: dict | None = None, iou_threshold: float = 0.5) -> dict:
+    """Every tracker of ``kinds`` over ``seq``, scored the same way (:func:`score_tracks_2d`).
+
+    ``params``: kind -> its params (a schema instance; default each tracker's defaults, for
+    ``deepsort`` the deployed ``tracker_2d_node``'s, motion only). Returns kind -> the scores
+    plus ``ms`` (the tracking compute time).
+    """
+    out = {}
+    for kind in kinds:
+        trk = tracker_2d(kind, (params or {}).get(kind))
+        tracks, ms = run_2d(trk, seq)
+        out[kind] = {**score_tracks_2d(seq, tracks, iou_threshold), "ms": ms}
+    return out
 
 
 def evaluate_3d(seq: Sequence3D, tracks: Sequence[np.ndarray], labels: Sequence[str],

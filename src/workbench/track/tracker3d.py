@@ -258,6 +258,13 @@ class Tracker3D(_BoxFrames):
         Also output confirmed tracks not matched this frame (predicted box, det_index -1).
     model : YawKalman3D, optional
         Filter matrices (AB3DMOT's by default).
+    low_confidence : float, optional
+        ByteTrack's two stages: a box whose confidence (the ``confidence`` given to
+        :meth:`update`, e.g. its cluster's point count; else its score) is below this is a
+        low-confidence box. The others are matched first against every track; the low ones
+        then against the tracks still unmatched, and never start a track (a cluster of a few
+        points, an object half hidden, keeps its track instead of being a new one or a false
+        positive). None: one stage, every box alike.
 
     Attributes
     ----------
@@ -267,7 +274,8 @@ class Tracker3D(_BoxFrames):
 
     def __init__(self, affinity: str = "bev_centre", *, max_distance: float = 1.0,
                  iou_threshold: float = 0.1, max_age: int = 3, n_init: int = 3,
-                 return_coasting: bool = False, model: YawKalman3D | None = None) -> None:  # fmt: skip
+                 return_coasting: bool = False, model: YawKalman3D | None = None,
+                 low_confidence: float | None = None) -> None:  # fmt: skip
         super().__init__()
         if affinity not in AFFINITIES:
             raise WorkbenchError(f"Tracker3D: affinity must be one of {AFFINITIES}, got {affinity!r}")
@@ -278,6 +286,10 @@ class Tracker3D(_BoxFrames):
         if int(max_age) < 0 or int(n_init) < 1:
             raise WorkbenchError(f"Tracker3D: max_age must be >= 0 and n_init >= 1, got "
                                  f"{max_age}, {n_init}")  # fmt: skip
+        if low_confidence is not None and not np.isfinite(float(low_confidence)):
+            raise WorkbenchError(f"Tracker3D: low_confidence must be a finite number or None, "
+                                 f"got {low_confidence}")
+        self.low_confidence = None if low_confidence is None else float(low_confidence)
         self.affinity = affinity
         self.max_distance = float(max_distance)
         self.iou_threshold = float(iou_threshold)
@@ -311,8 +323,16 @@ class Tracker3D(_BoxFrames):
         # state x y z theta l w h -> x y z dx dy dz yaw
         return np.column_stack([x[:, :3], x[:, 4:7], x[:, 3]])
 
-    def update(self, boxes: Sequence[Box3D] | None) -> np.ndarray:
+    def update(self, boxes: Sequence[Box3D] | None,
+               confidence: Sequence[float] | None = None) -> np.ndarray:
         """Track one frame of boxes.
+
+        Parameters
+        ----------
+        boxes : list of Box3D
+        confidence : sequence of float, optional
+            One per box (e.g. its cluster's point count), read with ``low_confidence``;
+            default the boxes' scores.
 
         Returns
         -------
@@ -320,6 +340,17 @@ class Tracker3D(_BoxFrames):
             Columns :data:`COLUMNS`, tracks in creation order.
         """
         rows, scores, labels, idx = self._parse(boxes)
+        if confidence is not None:
+            conf_all = np.asarray(confidence, dtype=np.float64).reshape(-1)
+            n_in = 0 if boxes is None else len(boxes)
+            if len(conf_all) != n_in:
+                raise ShapeError(f"Tracker3D.update: {len(conf_all)} confidences for {n_in} "
+                                 "boxes")
+            conf = conf_all[idx]
+        else:
+            conf = scores
+        low = np.zeros(len(rows), bool) if self.low_confidence is None else \
+            ~(conf >= self.low_confidence)
         self.frame_count += 1
         cls = np.array([self._label_id(lab) for lab in labels], dtype=np.int64)
         n_lab = len(self.labels)
@@ -336,12 +367,22 @@ class Tracker3D(_BoxFrames):
             self._keep(np.isfinite(self._kf.x).all(axis=1))
             meta = self._meta
 
-        # association: one Hungarian assignment over all tracks
+        # association: one Hungarian assignment over all tracks (two stages: the
+        # high-confidence boxes first, then the low ones against the tracks left)
         matches = np.zeros((0, 2), dtype=np.int64)
         if len(meta) and len(rows):
             cost, limit = self._cost(self._state_rows(self._kf.x), rows)
-            pairs = gated_assignment(cost, cost <= limit, fill=limit + 1.0)
-            matches = np.array(pairs, dtype=np.int64).reshape(-1, 2)
+            high = np.flatnonzero(~low)
+            pairs = gated_assignment(cost[:, high], cost[:, high] <= limit, fill=limit + 1.0)
+            matches = np.array([(t, high[d]) for t, d in pairs], dtype=np.int64).reshape(-1, 2)
+            lows = np.flatnonzero(low)
+            if len(lows):
+                left = np.setdiff1d(np.arange(len(meta)), matches[:, 0])
+                sub = cost[np.ix_(left, lows)]
+                more = gated_assignment(sub, sub <= limit, fill=limit + 1.0)
+                extra = np.array([(left[t], lows[d]) for t, d in more],
+                                 dtype=np.int64).reshape(-1, 2)
+                matches = np.concatenate([matches, extra])
         mt, md = matches[:, 0], matches[:, 1]
         z = np.column_stack([rows[:, :3], rows[:, 6], rows[:, 3:6]])  # x y z theta l w h
         self._kf.update(mt, z[md])
@@ -356,7 +397,7 @@ class Tracker3D(_BoxFrames):
         # deep_sort's life cycle: a tentative track missed once, a confirmed one too old
         missed = meta[:, 2] > 0
         dead = missed & ((meta[:, 3] == 0) | (meta[:, 2] > self.max_age))
-        new = np.setdiff1d(np.arange(len(rows)), md)
+        new = np.setdiff1d(np.flatnonzero(~low), md)  # a low-confidence box starts nothing
         if dead.any():
             self._keep(~dead)
             meta = self._meta
