@@ -182,3 +182,15 @@ def test_two_stage_3d_on_generated_sequences(tmp_path):
         scores[low] = runs.evaluate_3d(seq, outs, trk.labels, max_distance=1.0)
     assert scores[15]["fp"] < scores[None]["fp"]
     assert scores[15]["idsw"] <= scores[None]["idsw"]
+
+
+def test_bench_track_times_every_tracker_beside_the_reference(shared_file, capsys):
+    shared_file("mot/det/TUD-Campus/det.txt")  # the 11 det files (fails under CI when absent)
+    assert main(["bench", "track", "--repeat", "1", "--quiet", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["sequences"] == 11 and r["same_tracks"] is True
+    assert set(r["others"]) == {"deepsort", "bytetrack", "ocsort"}
+    for v in r["others"].values():
+        assert v["fps"] > 0
+        assert v["vs_reference"] == pytest.approx(r["reference_fps"] and
+                                                  v["fps"] / r["reference_fps"], rel=0.01)
