@@ -386,3 +386,14 @@ def test_a_bag_recorded_under_other_topic_names(tmp_path, file_run):
     doc = json.loads(p.stdout)
     assert doc["agrees"] and doc["nodes"]["clustering_node"]["topic"] == "/robot/clusters"
     assert doc["nodes"]["clustering_node"]["compared"] >= 5
+
+
+def test_the_robots_ransac_drew_other_samples(tmp_path, room):
+    """The robot's floor RANSAC seeded otherwise (7, not PCL's 12345): only the preprocessing
+    node differs, by a few points, at frames where another seed changes the workbench's own
+    cloud (cause ransac); the clustering node, fed the robot's cloud, agrees."""
+    robot = Graph.from_params(PARAMS, options={"floor_seed": 7}).run(room)
+    r = fidelity(_bag(tmp_path, robot), PARAMS)
+    diffs = _only(r, "pcl_preprocessing_node")
+    assert diffs and all(d.cause == "ransac" and d.kind == "points" for d in diffs)
+    assert r.nodes["clustering_node"].differ == 0

@@ -515,16 +515,14 @@ class _Stamp:
 
 
 def _graph_with(graph, role, params, options):
-    import copy
+    """A new graph like ``graph`` with ``role``'s values and the switches replaced (its own
+    empty cache: the replay's graph keeps its outputs)."""
+    from ..pipeline.graph import Graph
 
-    g2 = copy.copy(graph)
-    g2.params = {**graph.params, role: params}
-    g2.options = dict(options)
-    g2._cache = type(graph._cache)()
-    from collections import Counter
-
-    g2.calls = Counter()
-    return g2
+    return Graph({**graph.params, role: params}, graph.names, graph.topics, graph.namespace,
+                 options=dict(options), chain=graph.chain, detector=graph.detector,
+                 seed=graph.seed, camera=graph.camera, T_cam_lidar=graph.T_cam_lidar,
+                 params_file=graph.params_file, notes=graph.notes)
 
 
 def _compare(role: str, d, w, tol: Tolerance) -> list[dict]:
@@ -625,7 +623,7 @@ def fidelity(bag_path: str | os.PathLike, params: str | os.PathLike, namespace: 
     bag = open_deployed_bag(graph, bag_path, msg_dirs=msg_dirs)
     try:
         _check_types(types, {r: where[r] for r in [*present, "detector"] if r in where},
-                     bag._reader.typestore)
+                     bag.typestore)
         stamps = [s * 1_000_000_000 + n for s, n in bag.timestamps]
         back = [i for i in range(1, len(stamps)) if stamps[i] < stamps[i - 1]]
         if back:
@@ -810,7 +808,7 @@ def _explain(diff: Difference, rep: _Replay, role: str, d, bag_values: Mapping, 
         return
     if role == "preprocess" and g.params["preprocess"].detectFloor:
         if "ransac" not in variants:
-            seeds = [1, 2, 3]
+            seeds = list(range(1, 9))
             variants["ransac"] = [rep.compute(role, options={"floor_seed": k}) for k in seeds]
         base = rep.iso[role].get(s)
         if any(not _agrees(role, base, v.get(s), tol) for v in variants["ransac"]):

@@ -957,6 +957,12 @@ class Bag:
 
     # -- generic topic access ------------------------------------------------------------------
 
+    @property
+    def typestore(self):
+        """The types this bag decodes with (its own definitions, then the known ones)."""
+        self._check_open()
+        return self._reader.typestore
+
     def _check_open(self) -> None:
         if self._reader is None:
             raise BagError(f"{self.path}: bag is closed")
