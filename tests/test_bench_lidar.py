@@ -2,7 +2,8 @@
 
 The KITTI frames are read from ../shared/data/kitti/training (linked into a temporary
 training folder when one frame is enough). Counts are checked against PCL's own outputs
-and against the raw ``.bin`` read with numpy alone; no time is asserted.
+and against the raw ``.bin`` read with numpy alone, and (``--open3d``) against Open3D's
+calls where the semantics are the same; no time is asserted.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import workbench.bench as bench
 from workbench.bench import KITTI_BENCH_PARAMS, format_table, parse_pcl_ms, run_lidar_bench
 from workbench.bench import lidar as bench_lidar
 from workbench.bench import scaling as bench_scaling
+from workbench.bench.lidar import OPEN3D_PARAMS, OPEN3D_SEMANTICS, OPEN3D_STAGES
 from workbench.cli import main
 from workbench.errors import DataMissingError, WorkbenchError
 
@@ -40,13 +42,19 @@ def kitti_bin(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def with_pcl(kitti_bin):
-    """The bench on the linked frame with pcl-tools (skips, or fails under CI, without them)."""
+def with_open3d(kitti_bin):
+    """The bench on the linked frame with ``open3d=True`` (and pcl-tools when installed)."""
+    root, _ = kitti_bin
+    return run_lidar_bench(1, lidars=(), progress=False, kitti_dir=root, open3d=True)
+
+
+@pytest.fixture(scope="module")
+def with_pcl(with_open3d):
+    """That run, with pcl-tools (skips, or fails under CI, without them)."""
     for name in bench_lidar._PCL_TOOLS:
         if shutil.which(name) is None:
             _missing(f"pcl-tools binary {name} not installed (apt-get install pcl-tools)")
-    root, _ = kitti_bin
-    return run_lidar_bench(1, lidars=(), progress=False, kitti_dir=root)
+    return with_open3d
 
 
 def test_parse_pcl_ms_passthrough_and_plane():
@@ -70,6 +78,11 @@ def test_parse_pcl_ms_passthrough_and_plane():
         "> Saving k_sor.pcd [done, 16.1808 ms : 111056 points]\n"
     )
     assert parse_pcl_ms(sor, "outliers") == (659.459, 111056)
+    normals = (
+        "Estimating normals with a k/radius/smoothing size of: 30 / 0.000000 / 0.000000\n"
+        "> Computed normals in 540.106 ms for 120268 points.\n"
+    )
+    assert parse_pcl_ms(normals, "normals") == (540.106, 120268)
     with pytest.raises(WorkbenchError):
         parse_pcl_ms(plane, "filtered")  # only Loading / Saving lines carry "points" there
 
@@ -148,6 +161,118 @@ def test_cli_bench_lidar_kitti_arguments(capsys, tmp_path, kitti_bin, monkeypatc
     assert doc == json.loads(out_file.read_text())
     assert [f["frame"] for f in doc["kitti"]["frames"]] == ["000001"]
     assert [f["lidar"] for f in doc["frames"]] == ["hdl64", "mid70"]
+
+
+# ---------------------------------------------------------------------------- --open3d
+
+O3D_KEYS = {"input", "input_points", "ours_ms", "open3d_ms", "pcl_ms", "open3d_ratio",
+            "pcl_ratio", "count", "open3d_count", "pcl_count", "agree", "agreement"}
+
+
+def test_kitti_open3d_part(with_open3d):
+    doc = with_open3d
+    kitti = doc["kitti"]
+    assert kitti["open3d_params"] == OPEN3D_PARAMS
+    assert list(kitti["open3d_semantics"]) == list(OPEN3D_STAGES)
+    (fr,) = kitti["frames"]
+    o3, st = fr["open3d"], fr["stages"]
+    assert list(o3) == list(OPEN3D_STAGES)
+    for name, s in o3.items():
+        assert O3D_KEYS <= set(s), name
+        assert s["open3d_ratio"] > 0 and s["ours_ms"] >= 0 and s["agreement"], name
+        assert s["open3d_ratio"] == pytest.approx(s["ours_ms"] / s["open3d_ms"], rel=1e-2, abs=1e-3)
+    # the same semantics, the same outputs: radius with nb_points = min_neighbors (Open3D counts
+    # the point itself but keeps more than nb_points found), DBSCAN min_points 1 = clusters
+    assert o3["radius"]["agree"] is True and o3["radius"]["count"] == o3["radius"]["open3d_count"]
+    assert o3["cluster"]["agree"] is True
+    assert o3["cluster"]["count"] == o3["cluster"]["open3d_count"] > st["cluster_frame"]["count"]
+    # the named differences: Open3D's k includes the point (= our mean_k - 1); its voxel grid
+    # starts at the cloud's minimum - leaf / 2 (its own rule gives its count)
+    assert o3["sor"]["agree"] is True
+    assert o3["sor"]["open3d_count"] == o3["sor"]["ours_k_minus_1_count"]
+    assert o3["sor"]["count"] == st["sor_frame"]["count"]
+    assert o3["voxel"]["agree"] is True
+    assert o3["voxel"]["open3d_count"] == o3["voxel"]["open3d_rule_count"]
+    assert o3["voxel"]["count"] == st["voxel_frame"]["count"] != o3["voxel"]["open3d_count"]
+    assert o3["voxel"]["ours_ms"] == st["voxel_frame"]["ours_ms"]  # one timing, alternated
+    # random samples: both planes found, inlier counts within 2 % of the cropped points
+    plane = o3["plane"]
+    assert plane["agree"] is None and plane["plane_angle_deg"] < 2.0
+    assert abs(plane["count"] - plane["open3d_count"]) <= 0.02 * plane["input_points"]
+    assert plane["input_points"] == st["crop"]["count"]
+    assert o3["normals"]["count"] == o3["normals"]["open3d_count"] == fr["points"]
+    assert 0.5 < o3["normals"]["parallel_share"] <= 1.0
+    # one box per cluster of the whole frame; Open3D's 3D boxes are smaller than upright ones
+    for name in ("pca_box", "min_obb"):
+        assert o3[name]["count"] == o3[name]["open3d_count"] == st["cluster_frame"]["count"]
+        assert o3[name]["pcl_ms"] is None and o3[name]["pcl_ratio"] is None
+    assert o3["min_obb"]["volume_ratio_median"] < 1.0
+    if doc["pcl_available"]:
+        for name in ("voxel", "sor", "radius", "plane", "cluster"):
+            assert o3[name]["pcl_ratio"] > 0, name
+        for name in ("voxel", "sor", "radius", "cluster"):
+            assert o3[name]["pcl_count"] == o3[name]["count"], name
+    table = format_table(doc)
+    assert "Open3D ms" in table and "kitti 000001 min_obb" in table
+    assert OPEN3D_SEMANTICS["radius"] in table and o3["sor"]["agreement"] in table
+
+
+def test_kitti_open3d_without_pcl_tools(monkeypatch, shared_file, tmp_path):
+    # the first 20,000 points of a real frame, so that this run is short
+    raw = np.fromfile(shared_file("kitti/training/velodyne/000002.bin"), dtype=np.float32)
+    (tmp_path / "training" / "velodyne").mkdir(parents=True)
+    raw[: 4 * 20_000].tofile(tmp_path / "training" / "velodyne" / "000002.bin")
+    monkeypatch.setattr(bench_lidar.shutil, "which", lambda name: None)
+    doc = run_lidar_bench(1, lidars=(), progress=False, kitti_dir=tmp_path / "training",
+                          open3d=True)
+    o3 = doc["kitti"]["frames"][0]["open3d"]
+    assert list(o3) == list(OPEN3D_STAGES)
+    assert all(s["pcl_ms"] is None and s["pcl_ratio"] is None and s["pcl_count"] is None
+               for s in o3.values())
+    assert all(s["open3d_ratio"] > 0 for s in o3.values())
+    assert o3["radius"]["agree"] and o3["cluster"]["agree"] and o3["sor"]["agree"]
+    assert "kitti 000002 radius" in format_table(doc)
+
+
+def test_open3d_neighbour_counting_semantics():
+    # what the bench's checks rest on, on a hand-built cloud: points 0.1 m apart on a line
+    import open3d as o3d
+
+    from workbench.lidar import radius_outlier_removal, statistical_outlier_removal
+
+    pts = np.column_stack([np.arange(12) * 0.1, np.zeros(12), np.zeros(12)])
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    ours = radius_outlier_removal(pts, 0.25, 3)  # at least 3 others within 0.25 m
+    assert ours.tolist() == [False] + [True] * 10 + [False]
+
+    def o3d_kept(nb):
+        return np.isin(np.arange(12), pc.remove_radius_outlier(nb_points=nb, radius=0.25)[1])
+
+    assert o3d_kept(3).tolist() == ours.tolist()  # nb_points = min_neighbors: the same
+    assert not o3d_kept(4)[[1, -2]].any()  # nb_points + 1 asks for one more other point
+    rng = np.random.default_rng(0)
+    cloud = np.vstack([rng.normal(0, 0.05, (300, 3)), rng.uniform(-1, 1, (20, 3))])
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud))
+    kept = np.isin(np.arange(len(cloud)), pc.remove_statistical_outlier(10, 1.0)[1])
+    assert kept.tolist() == statistical_outlier_removal(cloud, 9, 1.0).tolist()
+
+
+def test_cli_bench_lidar_open3d_flag(capsys, monkeypatch):
+    seen = {}
+
+    def fake(repeat, **kwargs):
+        seen.update(kwargs, repeat=repeat)
+        return {"repeat": repeat, "pcl_available": False, "params": {}, "notes": [],
+                "frames": [], "kitti": None}
+
+    monkeypatch.setattr(bench, "run_lidar_bench", fake)
+    assert main(["bench", "lidar", "--open3d", "--repeat", "1", "--quiet", "--json"]) == 0
+    assert seen["open3d"] is True and seen["repeat"] == 1
+    capsys.readouterr()
+    assert main(["bench", "lidar", "--quiet", "--json"]) == 0 and seen["open3d"] is False
+    monkeypatch.undo()
+    assert main(["bench", "lidar", "--open3d", "--no-kitti", "--quiet"]) == 2
+    assert "--open3d" in capsys.readouterr().err
 
 
 # ---------------------------------------------------------------------------- cluster scaling

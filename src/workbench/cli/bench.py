@@ -1,6 +1,6 @@
 """``workbench bench lidar``: time the LiDAR stages against PCL's own tools.
 
-    workbench bench lidar [--repeat 7] [--kitti DIR | --no-kitti] [--no-pcl] [--json] [--out FILE]
+    workbench bench lidar [--repeat 7] [--kitti DIR | --no-kitti] [--no-pcl] [--open3d] [--json] [--out FILE]
     workbench bench cluster-scaling [--repeat 3] [--sizes 10000,...] [--plot FILE] [--kitti DIR] [--json]
     workbench bench calibrate [--repeat 7] [--json] [--out FILE]
     workbench bench detect [--repeat 50] [--threads N] [--json] [--out FILE]
@@ -65,6 +65,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    "frames are used (default: ../shared/data/kitti/training; lidar skips "
                    "them when absent)")
     p.add_argument("--no-kitti", action="store_true", help="lidar: simulated frames only")
+    p.add_argument("--open3d", action="store_true",
+                   help="lidar: also time, on the KITTI frames, every stage Open3D has beside "
+                   "Open3D's own call (and PCL's tool), with the ratios and whether the "
+                   "outputs agree")
     p.add_argument("--sizes", default=None,
                    help="cluster-scaling: comma-separated point counts, increasing "
                    "(default 10000,30000,100000,300000,1000000)")
@@ -156,7 +160,7 @@ def run(args: argparse.Namespace) -> int:
             raise WorkbenchError("bench lidar: --kitti and --no-kitti exclude each other")
         result = run_lidar_bench(
             repeat, seed=args.seed, progress=not args.quiet, use_pcl=not args.no_pcl,
-            use_kitti=not args.no_kitti, kitti_dir=args.kitti,
+            use_kitti=not args.no_kitti, kitti_dir=args.kitti, open3d=args.open3d,
         )
         table = format_table
     if args.out:
