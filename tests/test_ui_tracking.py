@@ -134,7 +134,7 @@ def test_panel_errors():
     with pytest.raises(WorkbenchError, match="frames"):
         runs.Sequence2D([np.zeros((0, 6))], [], [], [])
     with pytest.raises(WorkbenchError, match="kind"):
-        runs.tracker_2d("bytetrack")
+        runs.tracker_2d("strongsort")
     with pytest.raises(ParamsError, match="metric"):
         runs.tracker_2d("deepsort", metric="manhattan")  # the schema's check
 

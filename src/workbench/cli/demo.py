@@ -723,7 +723,7 @@ def _tracking_part(out: Path, rec, pf, frames, camera, ffs, args) -> dict:
                             "keys, motion only (the node's TensorFlow encoder is not run: every "
                             "appearance distance 0)"}
         outs2d = {}
-        for kind in runs.KINDS_2D:
+        for kind in ("sort", "deepsort"):  # the deployed tracker beside SORT (07 adds the rest)
             trk = runs.tracker_2d(kind, params)
             outs, ms = runs.run_2d(trk, seq2d)
             s = runs.score_tracks_2d(seq2d, outs, 0.5)
