@@ -620,7 +620,7 @@ def fidelity(bag_path: str | os.PathLike, params: str | os.PathLike, namespace: 
     if lidar not in types:
         raise BagError(f"{bag_path}: no input cloud topic {lidar} (the preprocessing node's "
                        f"input_topic; the bag has {listing})")
-    bag = open_deployed_bag(graph, bag_path, msg_dirs=msg_dirs)
+    bag = open_deployed_bag(graph, bag_path, msg_dirs=msg_dirs, topics=types)
     try:
         _check_types(types, {r: where[r] for r in [*present, "detector"] if r in where},
                      bag.typestore)

@@ -310,7 +310,7 @@ def _camera_info(path):
     return _CAMERAS[key]
 
 
-def open_deployed_bag(graph, path, *, msg_dirs=()):
+def open_deployed_bag(graph, path, *, msg_dirs=(), topics=None):
     """A bag opened with the graph's input topics (the preprocessing node's ``input_topic``,
     the detector's ``input_img_topic``) when the bag has them: a bag recorded on the robot
     also holds the nodes' own PointCloud2 outputs, so "the only cloud topic" is ambiguous."""
@@ -319,7 +319,8 @@ def open_deployed_bag(graph, path, *, msg_dirs=()):
 
     if hasattr(path, "cloud"):
         return path
-    topics = bag_topics(path, msg_dirs=msg_dirs)
+    if topics is None:  # the caller may have listed them already
+        topics = bag_topics(path, msg_dirs=msg_dirs)
     kw = {}
     pre = graph.params.get("preprocess")
     if pre is not None:

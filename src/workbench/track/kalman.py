@@ -104,6 +104,22 @@ _P0A = np.diag(SORT_P0)[:4]
 _P0D = np.append(np.diag(SORT_P0)[4:], 0.0)
 
 
+def update_rows(D: np.ndarray, z: np.ndarray) -> None:
+    """filterpy's update of the ``(M, 20)`` bank rows ``D`` in place with ``(M, 4)``
+    measurements ``u, v, s, r``.
+
+    Per coordinate, with S = var(pos) + R: K = (var(pos), cov(pos, vel)) / S; the Joseph form
+    filterpy evaluates reduces to var' = R Ka, cov' = R Kb, var(vel)' = var(vel) - Kb
+    cov(pos, vel).
+    """
+    cov = D[:, 8:16].reshape(-1, 2, 4)
+    K = cov / (cov[:, 0] + _RP)[:, None, :]
+    y = z - D[:, :4]
+    D[:, 16:20] -= K[:, 1] * cov[:, 1]
+    D[:, :8] += (K * y[:, None, :]).reshape(-1, 8)
+    D[:, 8:16] = (K * _RP).reshape(-1, 8)
+
+
 class BoxKalmanBank:
     """SORT's box filter for ``N`` tracks at once (the numbers of ``N`` filterpy filters).
 
@@ -169,13 +185,5 @@ class BoxKalmanBank:
         if not len(index):
             return
         D = self.data[index]
-        # per coordinate, with S = var(pos) + R: K = (var(pos), cov(pos, vel)) / S; the
-        # Joseph form filterpy evaluates reduces to var' = R Ka, cov' = R Kb,
-        # var(vel)' = var(vel) - Kb cov(pos, vel)
-        cov = D[:, 8:16].reshape(-1, 2, 4)
-        K = cov / (cov[:, 0] + _RP)[:, None, :]
-        y = z - D[:, :4]
-        D[:, 16:20] -= K[:, 1] * cov[:, 1]
-        D[:, :8] += (K * y[:, None, :]).reshape(-1, 8)
-        D[:, 8:16] = (K * _RP).reshape(-1, 8)
+        update_rows(D, z)
         self.data[index] = D

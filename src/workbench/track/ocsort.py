@@ -64,14 +64,14 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from ..errors import WorkbenchError
-from .kalman import SORT_P0, SORT_Q, SORT_R, BoxKalmanBank, _x_to_xyxy
+from .kalman import SORT_P0, SORT_Q, BoxKalmanBank, _x_to_xyxy, update_rows
 from .sort import (
     CLASS_ID,
     COLUMNS,
     DET_INDEX,
     SCORE,
     TRACK_ID,
-    detection_rows,
+    finite_detection_rows,
     iou_matrix,
 )
 
@@ -170,7 +170,6 @@ def _box_z(b: np.ndarray) -> np.ndarray:
 
 _QP = np.diag(SORT_Q)[:4]
 _QV = np.append(np.diag(SORT_Q)[4:], 0.0)
-_RP = np.diag(SORT_R).copy()
 _P0 = np.concatenate([np.diag(SORT_P0)[:4], np.zeros(4), np.append(np.diag(SORT_P0)[4:], 0.0)])
 
 
@@ -193,15 +192,7 @@ class _ObservedBank(BoxKalmanBank):
         b += d
         d += _QV
 
-    @staticmethod
-    def update_rows(D: np.ndarray, z: np.ndarray) -> None:
-        """filterpy's update of the ``(M, 20)`` rows ``D`` in place with ``(M, 4)`` measurements."""
-        cov = D[:, 8:16].reshape(-1, 2, 4)
-        K = cov / (cov[:, 0] + _RP)[:, None, :]
-        y = z - D[:, :4]
-        D[:, 16:20] -= K[:, 1] * cov[:, 1]
-        D[:, :8] += (K * y[:, None, :]).reshape(-1, 8)
-        D[:, 8:16] = (K * _RP).reshape(-1, 8)
+    update_rows = staticmethod(update_rows)  # the bank's own update, on rows
 
 
 def _assign(sim: np.ndarray, threshold: float):
@@ -378,13 +369,8 @@ class OCSort:
         (K, 8) float ndarray
             Columns :data:`COLUMNS`; ``det_index`` is the row of ``dets``.
         """
-        full = detection_rows(dets, "OCSort.update")
-        det_index = np.arange(len(full))
-        if not np.isfinite(full).all():
-            finite = np.isfinite(full).all(axis=1)
-            self.skipped_nan += int((~finite).sum())
-            det_index = det_index[finite]
-            full = full[finite]
+        full, det_index, n_bad = finite_detection_rows(dets, "OCSort.update")
+        self.skipped_nan += n_bad
         bad = (full[:, 4] < 0.0) | (full[:, 4] > 1.0)
         if bad.any():
             i = int(bad.nonzero()[0][0])

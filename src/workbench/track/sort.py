@@ -63,6 +63,18 @@ def detection_rows(dets: np.ndarray | None, who: str) -> np.ndarray:
     return full
 
 
+def finite_detection_rows(dets: np.ndarray | None, who: str
+                          ) -> tuple[np.ndarray, np.ndarray, int]:
+    """:func:`detection_rows` without the rows holding a non-finite value: ``(rows, their
+    indices in dets, how many were left out)``."""
+    full = detection_rows(dets, who)
+    det_index = np.arange(len(full))
+    if np.isfinite(full).all():
+        return full, det_index, 0
+    finite = np.isfinite(full).all(axis=1)
+    return full[finite], det_index[finite], int((~finite).sum())
+
+
 def associate(dets: np.ndarray, trks: np.ndarray, iou_threshold: float = 0.3):
     """SORT's ``associate_detections_to_trackers``.
 
@@ -162,13 +174,8 @@ class Sort:
         (K, 8) float ndarray
             Columns :data:`COLUMNS`; ``det_index`` is the row of ``dets``.
         """
-        full = detection_rows(dets, "Sort.update")
-        det_index = np.arange(len(full))
-        if not np.isfinite(full).all():
-            finite = np.isfinite(full).all(axis=1)
-            self.skipped_nan += int((~finite).sum())
-            det_index = det_index[finite]
-            full = full[finite]
+        full, det_index, n_bad = finite_detection_rows(dets, "Sort.update")
+        self.skipped_nan += n_bad
         self.frame_count += 1
         with np.errstate(divide="ignore", invalid="ignore"):
             return self._step(full, det_index)

@@ -19,6 +19,7 @@ from ..errors import WorkbenchError
 from ..params.schema import Tracker2DParams
 from ..params.trackers import ByteTrackParams, OCSortParams
 from ..track import runs
+from .tracking_panel import frame_image
 from .widgets import ParamPanel
 
 __all__ = ["TRACKER_NOTES", "TrackerComparePanel"]
@@ -176,16 +177,7 @@ class TrackerComparePanel:
 
     def _image(self, k: int) -> np.ndarray:
         if k not in self._images:
-            path = self.seq.images[k] if k < len(self.seq.images) else None
-            if path is not None:
-                from ..detect.onnx_runner import read_image
-
-                self._images[k] = read_image(path)
-            else:  # no image: a grey canvas covering every box of the sequence
-                boxes = [b for b in self.seq.dets + self.seq.truth_xyxy if len(b)]
-                hi = np.max([b[:, 2:4].max(axis=0) for b in boxes], axis=0) if boxes else \
-                    (640, 480)
-                self._images[k] = np.full((int(hi[1]) + 20, int(hi[0]) + 20, 3), 90, np.uint8)
+            self._images[k] = frame_image(self.seq, k)
         return self._images[k]
 
     def _draw(self) -> None:

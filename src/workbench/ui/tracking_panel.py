@@ -53,6 +53,19 @@ def tuned_tracker_params(pf: ParamsFile, params, namespace: str | None = None,
     return out
 
 
+def frame_image(seq: runs.Sequence2D, k: int) -> np.ndarray:
+    """Frame ``k``'s image of a 2D sequence (BGR), or without one a grey canvas covering every
+    box of the sequence."""
+    path = seq.images[k] if k < len(seq.images) else None
+    if path is not None:
+        from ..detect.onnx_runner import read_image
+
+        return read_image(path)
+    boxes = [b for b in seq.dets + seq.truth_xyxy if len(b)]
+    hi = np.max([b[:, 2:4].max(axis=0) for b in boxes], axis=0) if boxes else (640, 480)
+    return np.full((int(hi[1]) + 20, int(hi[0]) + 20, 3), 90, np.uint8)
+
+
 def _node_params(link, cls):
     if link.params_file.namespaces_with(cls.node_name):
         return link.in_force(cls)
@@ -180,15 +193,7 @@ class TrackingPanel(KeepsValues):
 
     def _image(self, k: int) -> np.ndarray:
         if k not in self._images:
-            path = self.seq2d.images[k] if k < len(self.seq2d.images) else None
-            if path is not None:
-                from ..detect.onnx_runner import read_image
-
-                self._images[k] = read_image(path)
-            else:  # no image: a grey canvas covering every box of the sequence
-                boxes = [b for b in self.seq2d.dets + self.seq2d.truth_xyxy if len(b)]
-                hi = np.max([b[:, 2:4].max(axis=0) for b in boxes], axis=0) if boxes else (640, 480)
-                self._images[k] = np.full((int(hi[1]) + 20, int(hi[0]) + 20, 3), 90, np.uint8)
+            self._images[k] = frame_image(self.seq2d, k)
         return self._images[k]
 
     # --- runs -----------------------------------------------------------------------------
