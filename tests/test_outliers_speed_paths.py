@@ -1,10 +1,11 @@
-"""The block k-NN path of the statistical filter equals the plain pykdtree path bit for bit.
+"""The compiled k-NN path of the statistical filter equals the plain pykdtree path bit for bit.
 
-``mean_neighbour_distances`` computes the k nearest distances by blocks (numpy, with an
-exactness test per point and pykdtree for the points failing it) on large clouds, and with
-pykdtree alone otherwise. Both must give the same float32 mean distances and so the same
-masks: on KITTI frames and on generated clouds with duplicates, NaNs, tiny, clustered and
-uniform points (the block path is forced on the small ones).
+``mean_neighbour_distances`` computes the k nearest distances with the numba kernel of
+``workbench.lidar.knn`` (its own tree, bounds carried from point to point, an unsorted sum
+certified against PCL's sorted one) on large clouds, and with pykdtree alone otherwise.
+Both must give the same float32 mean distances and so the same masks: on KITTI frames and
+on generated clouds with duplicates, NaNs, tiny, clustered and uniform points (the kernel
+is forced on the small ones).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import numpy as np
 import pytest
 
 from workbench.io.kitti import read_kitti_velodyne
-from workbench.lidar import outliers
+from workbench.lidar import knn, outliers
 from workbench.lidar.outliers import mean_neighbour_distances, statistical_outlier_removal
 
 KITTI = ["000000", "000001", "000002"]
@@ -24,11 +25,7 @@ def force(monkeypatch):
     """``force("blocks")`` / ``force("plain")``: route mean_neighbour_distances to one path."""
 
     def set_path(path: str) -> None:
-        if path == "blocks":
-            monkeypatch.setattr(outliers, "_BLOCKS_MIN_POINTS", 0)
-            monkeypatch.setattr(outliers, "_BLOCKS_K", (2, 1 << 30))
-        else:
-            monkeypatch.setattr(outliers, "_BLOCKS_MIN_POINTS", 1 << 62)
+        monkeypatch.setattr(outliers, "_KERNEL_MIN_POINTS", 0 if path == "blocks" else 1 << 62)
 
     return set_path
 
@@ -56,14 +53,14 @@ def _assert_same(plain, blocks) -> None:
 @pytest.mark.parametrize("frame", KITTI)
 def test_kitti_frames_blocks_equal_plain(shared_file, force, frame):
     pts = read_kitti_velodyne(shared_file(f"kitti/training/velodyne/{frame}.bin")).points
-    assert len(pts) >= outliers._BLOCKS_MIN_POINTS  # the default dispatch takes the block path
+    assert len(pts) >= outliers._KERNEL_MIN_POINTS  # the default dispatch takes the kernel
     plain, blocks = _both_paths(force, pts, 50)
     _assert_same(plain, blocks)
     assert 0 < (~blocks[1]).sum() < len(pts) // 4  # it removes something, not everything
     # and the private functions directly, on the finite float32 points, one thread too
     p32 = np.ascontiguousarray(pts[np.isfinite(pts).all(axis=1)], dtype=np.float32)
     assert np.array_equal(
-        outliers._mean_distances_blocks(p32, 50), blocks[0][np.isfinite(pts).all(axis=1)]
+        knn.knn_mean_distances(p32, 50), blocks[0][np.isfinite(pts).all(axis=1)]
     )
 
 
@@ -71,13 +68,13 @@ def test_kitti_one_thread_and_other_k(shared_file, force, monkeypatch):
     pts = read_kitti_velodyne(shared_file("kitti/training/velodyne/000001.bin")).points
     p32 = np.ascontiguousarray(pts, dtype=np.float32)
     monkeypatch.setenv("OMP_NUM_THREADS", "1")
-    assert outliers._threads() == 1
+    assert knn._threads() == 1
     assert np.array_equal(
-        outliers._mean_distances_blocks(p32, 50), outliers._mean_distances_plain(p32, 50)
+        knn.knn_mean_distances(p32, 50), outliers._mean_distances_plain(p32, 50)
     )
     for k in (15, 100):
         assert np.array_equal(
-            outliers._mean_distances_blocks(p32, k), outliers._mean_distances_plain(p32, k)
+            knn.knn_mean_distances(p32, k), outliers._mean_distances_plain(p32, k)
         )
 
 
@@ -180,18 +177,18 @@ def test_mixed_scales_blocks_equal_plain(force):
     _assert_same(plain, blocks)
 
 
-@pytest.mark.parametrize("sizes", [(8, 24, 8, 32), (4, 4, 4, 4), (16, 64, 64, 128)])
-def test_other_block_sizes_blocks_equal_plain(shared_file, monkeypatch, sizes):
-    # the exactness does not depend on the tuning: BVH leaves, blocks, reference nodes, ancestors
-    for name, value in zip(("_LEAF", "_BLOCK", "_REF_LEAF", "_ANCESTOR"), sizes, strict=True):
-        monkeypatch.setattr(outliers, name, value)
+@pytest.mark.parametrize("chunks", [1, 3, 64])
+def test_any_chunking_equals_plain(shared_file, monkeypatch, chunks):
+    # each chunk of leaves starts its bounds afresh: the result cannot depend on the split
+    monkeypatch.setattr(knn, "_CHUNKS_PER_THREAD", chunks)
     pts = read_kitti_velodyne(shared_file("kitti/training/velodyne/000002.bin")).points
     p32 = np.ascontiguousarray(pts, dtype=np.float32)
-    assert np.array_equal(
-        outliers._mean_distances_blocks(p32, 50), outliers._mean_distances_plain(p32, 50)
-    )
-    rng = np.random.default_rng(sum(sizes))
+    assert np.array_equal(knn.knn_mean_distances(p32, 50), outliers._mean_distances_plain(p32, 50))
+    rng = np.random.default_rng(chunks)
     cloud = _duplicates(rng, 6000).astype(np.float32)
-    assert np.array_equal(
-        outliers._mean_distances_blocks(cloud, 20), outliers._mean_distances_plain(cloud, 20)
-    )
+    assert np.array_equal(knn.knn_mean_distances(cloud, 20), outliers._mean_distances_plain(cloud, 20))
+
+
+def test_kernel_rejects_k_out_of_range():
+    with pytest.raises(ValueError, match="k must be in"):
+        knn.knn_mean_distances(np.zeros((5, 3), np.float32), 5)
