@@ -201,7 +201,8 @@ def test_kitti_open3d_part(with_open3d):
     assert abs(plane["count"] - plane["open3d_count"]) <= 0.02 * plane["input_points"]
     assert plane["input_points"] == st["crop"]["count"]
     assert o3["normals"]["count"] == o3["normals"]["open3d_count"] == fr["points"]
-    assert 0.5 < o3["normals"]["parallel_share"] <= 1.0
+    # the same hybrid search as Open3D's: the same normals within 1 deg (up to sign)
+    assert o3["normals"]["agree"] is True and o3["normals"]["parallel_share"] >= 0.999
     # one box per cluster of the whole frame; Open3D's 3D boxes are smaller than upright ones
     for name in ("pca_box", "min_obb"):
         assert o3[name]["count"] == o3[name]["open3d_count"] == st["cluster_frame"]["count"]

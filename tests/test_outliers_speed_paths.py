@@ -177,10 +177,10 @@ def test_mixed_scales_blocks_equal_plain(force):
     _assert_same(plain, blocks)
 
 
-@pytest.mark.parametrize("chunks", [1, 3, 64])
+@pytest.mark.parametrize("chunks", [1, 7, 100000])
 def test_any_chunking_equals_plain(shared_file, monkeypatch, chunks):
-    # each chunk of leaves starts its bounds afresh: the result cannot depend on the split
-    monkeypatch.setattr(knn, "_CHUNKS_PER_THREAD", chunks)
+    # each chunk of leaves starts its guesses afresh: the result cannot depend on the split
+    monkeypatch.setattr(knn, "_CHUNK_LEAVES", chunks)
     pts = read_kitti_velodyne(shared_file("kitti/training/velodyne/000002.bin")).points
     p32 = np.ascontiguousarray(pts, dtype=np.float32)
     assert np.array_equal(knn.knn_mean_distances(p32, 50), outliers._mean_distances_plain(p32, 50))

@@ -68,6 +68,7 @@ PUBLIC = {
     "workbench.recognize": ["TabletopParams", "segment_tabletop", "TabletopSegmentation",
                             "TabletopError", "prepare_view", "compute_color_histograms",
                             "compute_normal_histograms", "extract_features", "estimate_normals",
+                            "extract_features_many", "estimate_normals_many",
                             "rgb_to_hsv", "cloud_rgb", "train_classifier", "training_features",
                             "feature_settings", "TabletopModel", "TrainingReport", "save_model",
                             "load_model", "ModelFileError", "recognize_objects", "Recognition",

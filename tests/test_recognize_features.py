@@ -10,11 +10,14 @@ from matplotlib.colors import rgb_to_hsv as mpl_rgb_to_hsv
 from workbench.camera.depth import pack_rgb
 from workbench.recognize import (
     TabletopError,
+    TabletopParams,
     cloud_rgb,
     compute_color_histograms,
     compute_normal_histograms,
     estimate_normals,
+    estimate_normals_many,
     extract_features,
+    extract_features_many,
     rgb_to_hsv,
 )
 from workbench.types import Cloud
@@ -115,3 +118,66 @@ def test_feature_vector_is_192_values_two_normalised_halves():
 def test_features_need_colour():
     with pytest.raises(TabletopError, match="no colour"):
         extract_features(Cloud(np.zeros((5, 3))))
+
+
+def _open3d_normals(pts, radius, max_nn, viewpoint):
+    import open3d as o3d
+
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(pts, np.float64)))
+    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius, max_nn))
+    pc.orient_normals_towards_camera_location(np.asarray(viewpoint, np.float64))
+    return np.asarray(pc.normals)
+
+
+def test_normals_are_open3ds_on_tabletop_objects():
+    # the reference is Open3D's own hybrid search: the same normals within 1 degree, the
+    # same orientation, on every object of a generated scene (and all the clouds at once)
+    from workbench.recognize import segment_tabletop
+    from workbench.sim.tabletop import make_tabletop_scene
+
+    p = TabletopParams()
+    scene = make_tabletop_scene(3, 2)
+    clouds = segment_tabletop(scene.cloud, p).cluster_clouds()
+    vp = scene.cloud.viewpoint[:3]
+    ours = estimate_normals_many([c.points for c in clouds], p.normal_radius, viewpoint=vp)
+    assert len(ours) == len(clouds) == 5
+    for c, n in zip(clouds, ours, strict=True):
+        ref = _open3d_normals(c.points, p.normal_radius, 30, vp)
+        dots = np.einsum("ij,ij->i", n, ref)
+        assert np.mean(dots > np.cos(np.radians(1.0))) > 0.999, c.points.shape
+        np.testing.assert_array_equal(estimate_normals(c.points, p.normal_radius, viewpoint=vp), n)
+    feats = extract_features_many(clouds, normal_radius=p.normal_radius)
+    assert feats.shape == (5, 192)
+    for c, f in zip(clouds, feats, strict=True):
+        np.testing.assert_array_equal(extract_features(c, normal_radius=p.normal_radius), f)
+
+
+def test_normals_where_few_neighbours_are_open3ds_default():
+    # fewer than 3 points within the radius: Open3D gives (0, 0, 1); so do we. A NaN point
+    # is nobody's neighbour and has a NaN normal
+    pts = np.array([[0, 0, 0], [0.001, 0, 0], [1, 1, 1], [1.001, 1, 1], [1, 1.001, 1],
+                    [5, 5, 5], [np.nan, 0, 0]], float)
+    n = estimate_normals(pts, 0.01, viewpoint=[0, 0, 10])
+    ref = _open3d_normals(pts[:6], 0.01, 30, [0, 0, 10])
+    np.testing.assert_allclose(n[[0, 1, 5]], ref[[0, 1, 5]])
+    np.testing.assert_allclose(n[[0, 1, 5]], [[0, 0, 1]] * 3)
+    assert np.all(np.abs(np.einsum("ij,ij->i", n[2:5], ref[2:5])) > 0.9999)
+    assert np.isnan(n[6]).all()
+    assert estimate_normals(np.zeros((0, 3)), 0.01).shape == (0, 3)
+    with pytest.raises(TabletopError, match="normal_radius"):
+        estimate_normals(pts[:3], 0.0)
+    with pytest.raises(TabletopError, match="max_nn"):
+        estimate_normals(pts[:3], 0.01, max_nn=0)
+
+
+@pytest.mark.parametrize("max_nn", [3, 30, 200])
+def test_normals_cap_is_open3ds_on_a_kitti_frame(shared_file, max_nn):
+    # a real LiDAR frame, 0.5 m: most points have more than max_nn within the radius
+    from workbench.io.kitti import read_kitti_velodyne
+
+    pts = read_kitti_velodyne(shared_file("kitti/training/velodyne/000001.bin")).points[::3]
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    n = estimate_normals(pts, 0.5, max_nn=max_nn)
+    ref = _open3d_normals(pts, 0.5, max_nn, [0, 0, 0])
+    share = np.mean(np.einsum("ij,ij->i", n, ref) > np.cos(np.radians(1.0)))
+    assert share > (0.99 if max_nn == 3 else 0.999)

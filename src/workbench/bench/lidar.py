@@ -555,8 +555,8 @@ def _kitti_frame(path: Path, work: Path, tools: dict | None, repeat: int, bar: t
 
 #: The values of the ``open3d`` part besides :data:`KITTI_BENCH_PARAMS` (leaf, SOR, floor
 #: distance and iterations, cluster tolerance and box step as there): radius outlier
-#: removal 0.5 m with 5 neighbours, normals from 30 neighbours (ours: the hybrid search of
-#: ``workbench.recognize.estimate_normals``, radius 0.5 m, at most 30), RANSAC seed 0 (both).
+#: removal 0.5 m with 5 neighbours, normals from the at most 30 nearest within 0.5 m (ours:
+#: ``workbench.recognize.estimate_normals``; Open3D's hybrid search), RANSAC seed 0 (both).
 OPEN3D_PARAMS = {
     "radius": 0.5,
     "min_neighbors": 5,
@@ -595,12 +595,12 @@ OPEN3D_SEMANTICS = {
                "Euclidean clustering's: both link points strictly closer than 0.3 m (Open3D "
                "in float64, PCL and ours in float32), all sizes kept (agree: the same cluster "
                "sizes).",
-    "normals": "the workbench has no normal estimator of its own for LiDAR frames: ours is "
-               "workbench.recognize.estimate_normals, Open3D's own estimate_normals with a "
-               "hybrid search (0.5 m, at most 30 neighbours) and each normal turned towards "
-               "the sensor, against Open3D's KNN(30) (PCL's -k 30 alike: the 30 nearest, the "
-               "point included, at any distance), so they differ where fewer than 30 points "
-               "lie within 0.5 m.",
+    "normals": "estimate_normals with a hybrid search (0.5 m, at most 30 neighbours) takes "
+               "the at most 30 nearest strictly within 0.5 m (in float64; ours in float32) "
+               "and the smallest eigenvector of their covariance (Open3D's FastEigen3x3; ours "
+               "the trigonometric eigenvalues and a cross product of A - lambda I), unoriented "
+               "(agree: at least 99.9 % within 1 deg, up to sign); PCL's -k 30 takes the 30 "
+               "nearest at any distance, so its time is for other neighbourhoods.",
     "pca_box": "get_oriented_bounding_box is a 3D box along the principal axes of the "
                "cluster's convex hull vertices, free to tilt; ours (fit='pca') turns about z "
                "only, along the principal axis of the xy covariance of all points, height = "
@@ -690,7 +690,8 @@ def _kitti_open3d(*, name: str, pts: np.ndarray, pc_raw, raw: Path, cropped: np.
     cluster     whole-frame voxels      ``euclidean_clusters`` 0.3,     ``cluster_dbscan(0.3, 1)``
                                         every size
     normals     raw frame               ``recognize.estimate_normals``  ``estimate_normals(KDTree``
-                                        0.5 m, 30                       ``SearchParamKNN(30))``
+                                        0.5 m, 30                       ``SearchParamHybrid(0.5,``
+                                                                        ``30))``
     pca_box     the 30..5000 clusters   ``fit_boxes(fit="pca")``        ``get_oriented_bounding_``
                 of the whole-frame                                      ``box()`` per cluster
                 voxels
@@ -821,12 +822,12 @@ def _kitti_open3d(*, name: str, pts: np.ndarray, pc_raw, raw: Path, cropped: np.
         + ("the same sizes" if same else "other sizes"),
     )
 
-    # normals: ours is Open3D's own call (hybrid search, turned to the sensor)
+    # normals: the same hybrid search (radius, at most k); ours turned to the sensor
     nk, nr = Q["normal_k"], Q["normal_radius"]
 
     def o3d_normals():
         pc = _o3d_cloud(pts)
-        pc.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(nk))
+        pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(nr, nk))
         return np.asarray(pc.normals)
 
     (ms, normals), (ref_ms, ref_normals) = _paired_median_ms(
@@ -836,12 +837,14 @@ def _kitti_open3d(*, name: str, pts: np.ndarray, pc_raw, raw: Path, cropped: np.
         cmd = [tools["pcl_normal_estimation"], str(raw), str(work / f"kitti_{name}_normals.pcd"),
                "-k", str(nk)]
         pcl_ms, pcl_n = _pcl_median(cmd, "normals", repeat, bar)
-    parallel = float(np.mean(np.abs(np.einsum("ij,ij->i", normals, ref_normals)) > 0.99))
+    cos = np.abs(np.einsum("ij,ij->i", normals, ref_normals))
+    parallel = float(np.mean(cos > np.cos(np.radians(1.0))))
     out["normals"] = _o3d_stage(
         ms, ref_ms, pcl_ms, len(normals), len(ref_normals), pcl_n, src="raw frame",
-        src_points=n, agree=None, parallel_share=round(parallel, 4),
-        agreement=f"{100 * parallel:.1f} % of ours (radius {nr} m, at most {nk}) within 8 deg "
-        f"of Open3D's (KNN {nk}), up to sign",
+        src_points=n, agree=parallel >= 0.999, parallel_share=round(parallel, 5),
+        agreement=f"{100 * parallel:.2f} % of ours within 1 deg of Open3D's (both: radius "
+        f"{nr} m, at most {nk}), up to sign; worst "
+        f"{np.degrees(np.arccos(min(1.0, float(cos.min())))) if len(cos) else 0:.1f} deg",
     )
 
     # boxes of the 30..5000 clusters of the whole-frame voxels, one Open3D cloud each

@@ -14,7 +14,11 @@ voxel          ``voxel_grid`` 0.004 (+ rgb)           ``voxel_down_sample(0.004)
 passthrough    ``passthrough`` z, then y              ``crop`` (axis-aligned box, z and y)
 plane          ``segment_plane`` 0.01, 100 iter.      ``segment_plane(0.01, 3, 100)``
 clusters       ``euclidean_clusters`` 0.01            ``cluster_dbscan(0.01, 1)`` (+ size filter)
-features       ``extract_features`` of every cluster  ``estimate_normals`` of every cluster
+normals        ``estimate_normals_many`` of every     ``estimate_normals`` (hybrid, 0.015 m, 30)
+               cluster (hybrid, 0.015 m, 30)          and ``orient_normals_towards_camera_
+                                                      location`` of every cluster
+histograms     colour + normal histograms of every    (none)
+               cluster (the features less normals)
 classify       ``TabletopModel.predict``              (none)
 =============  =====================================  ==========================================
 
@@ -35,7 +39,8 @@ from ._timing import _paired_median_ms
 
 __all__ = ["format_tabletop_table", "run_tabletop_bench"]
 
-STAGES = ("outliers", "voxel", "passthrough", "plane", "clusters", "features", "classify")
+STAGES = ("outliers", "voxel", "passthrough", "plane", "clusters", "normals", "histograms",
+          "classify")
 
 
 def _o3d_cloud(points: np.ndarray, rgb: np.ndarray | None = None):
@@ -57,7 +62,14 @@ def _scene_stages(scene, model, params, repeat: int, bar: tqdm) -> dict:
         statistical_outlier_removal,
         voxel_grid,
     )
-    from ..recognize import cloud_rgb, extract_features, recognize_objects
+    from ..recognize import (
+        cloud_rgb,
+        compute_color_histograms,
+        compute_normal_histograms,
+        estimate_normals_many,
+        extract_features_many,
+        recognize_objects,
+    )
     from ..types import Cloud
 
     p = params
@@ -115,7 +127,6 @@ def _scene_stages(scene, model, params, repeat: int, bar: tqdm) -> dict:
     clouds = [Cloud(objects[i], {"rgb": obj_rgb[i]}, viewpoint=cloud.viewpoint)
               for i in clusters]
     vp = cloud.viewpoint[:3]
-    settings = {"using_hsv": p.using_hsv, "bins": p.bins, "normal_radius": p.normal_radius}
 
     def o3d_normals():
         out = []
@@ -123,13 +134,33 @@ def _scene_stages(scene, model, params, repeat: int, bar: tqdm) -> dict:
             q = _o3d_cloud(cl.points)
             q.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(p.normal_radius, 30))
             q.orient_normals_towards_camera_location(vp)
-            out.append(np.asarray(q.normals))
+            out.append(np.asarray(q.normals).copy())
         return out
 
-    (t_a, feats), (t_b, _) = _paired_median_ms(
-        lambda: np.array([extract_features(cl, **settings) for cl in clouds]),
-        o3d_normals, repeat, bar)
-    row("features", t_a, t_b, len(clouds), len(clouds))
+    (t_a, normals), (t_b, o3d_nrm) = _paired_median_ms(
+        lambda: estimate_normals_many([cl.points for cl in clouds], p.normal_radius,
+                                      viewpoint=vp), o3d_normals, repeat, bar)
+    row("normals", t_a, t_b, sum(map(len, normals)), sum(map(len, o3d_nrm)))
+    dots = np.concatenate([np.einsum("ij,ij->i", a, b) for a, b in zip(normals, o3d_nrm,
+                                                                       strict=True)] or [[]])
+    out["normals"]["open3d_agree"] = float(np.mean(dots > np.cos(np.radians(1.0))))
+
+    def histograms():
+        return np.array([np.concatenate([
+            compute_color_histograms(cl, using_hsv=p.using_hsv, bins=p.bins),
+            compute_normal_histograms(n, bins=p.bins)]) for cl, n in zip(clouds, normals,
+                                                                         strict=True)])
+
+    t_hist = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        feats = histograms()
+        t_hist.append((time.perf_counter() - t0) * 1e3)
+        bar.update(2)
+    row("histograms", statistics.median(t_hist), None, len(clouds), None)
+    settings = {"using_hsv": p.using_hsv, "bins": p.bins, "normal_radius": p.normal_radius}
+    if not np.array_equal(feats, extract_features_many(clouds, **settings)):
+        raise RuntimeError("internal error: the timed features are not recognize_objects' own")
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -187,7 +218,7 @@ def run_tabletop_bench(repeat: int = 5, *, seed: int = 0, views: int = 10,
     vs = {name: capture_views(name, views, seed=seed + 1000) for name in OBJECT_NAMES}
     X, y = training_features(vs, p)
     model, report = train_classifier(X, y, feature_settings=feature_settings(p))
-    per_scene = 14 * repeat  # 6 paired stages (2 runs each), classify, end to end
+    per_scene = 16 * repeat  # 6 paired stages (2 runs each), histograms (2), classify, total
     bar = tqdm(total=len(pick_lists) * per_scene, desc="bench tabletop", disable=not progress, leave=False)
     scenes = []
     for n in pick_lists:
@@ -201,8 +232,10 @@ def run_tabletop_bench(repeat: int = 5, *, seed: int = 0, views: int = 10,
     return {"repeat": repeat, "seed": seed, "views_per_object": views,
             "cv_accuracy": report.accuracy, "scenes": scenes,
             "notes": ["each stage of ours and of Open3D runs on the same input (ours' previous "
-                      "output), alternately; features: ours = colour + normal histograms "
-                      "(normals by Open3D inside), Open3D = estimate_normals alone",
+                      "output), alternately; normals: ours = estimate_normals_many of every "
+                      "cluster, Open3D = estimate_normals + orient_normals_towards_camera_"
+                      "location of every cluster (open3d_agree: share of normals within 1 deg "
+                      "of Open3D's); histograms (the rest of the features) have no Open3D call",
                       "total: recognize_objects end to end (pick poses included) beside the "
                       "sum of the Open3D stages (no classifier)"]}
 

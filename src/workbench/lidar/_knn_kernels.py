@@ -13,7 +13,8 @@ from .knn import _FAN, _LEAF
 
 _jit = nb.njit(nogil=True, cache=True, error_model="numpy")
 _inline = nb.njit(nogil=True, cache=True, error_model="numpy", inline="always")
-_BISECT = 6  # bisections of the next point's bound
+_GROW = 1.25**2  # a block's guessed squared radius: this times the previous block's largest
+_GROW1 = 1.1**2  # a query's first guess: this times the previous query's
 _SLACK = 1 - 1e-6  # box distances prune only beyond float32 rounding of the point distances
 
 
@@ -138,70 +139,145 @@ def _search(qx, qy, qz, X, box, off, K, tq, a, iv, stack, stack_d):
 
 
 @_inline
-def _bound(X, s, prev, cprev, K, tmp, r2):
-    """Upper bound (float32) on point s's K-th squared distance from the previous point's
-    candidates ``prev[:cprev]``: a value with at least K of their distances below it (so K
-    real points), found by a few branch-free counting bisections, capped by r2."""
-    if cprev < K:
-        return r2
-    qx, qy, qz = X[0, s], X[1, s], X[2, s]
-    hi = np.float32(0)
-    for t in range(cprev):
-        j = prev[t]
-        dx = qx - X[0, j]
-        dy = qy - X[1, j]
-        dz = qz - X[2, j]
-        d = (dx * dx + dy * dy) + dz * dz
-        tmp[t] = d
-        hi = max(hi, d)
-    hi = np.nextafter(hi, np.float32(np.inf))  # all cprev >= K distances are below it
-    lo = np.float32(0)
-    for _ in range(_BISECT):
-        mid = np.float32(0.5) * (lo + hi)
-        below = 0
-        for t in range(cprev):
-            below += tmp[t] < mid
-        if below >= K:
-            hi = mid
+def _block_leaves(b, box, off, R2, leaves, stack):
+    """Leaves whose box lies within sqrt(R2) of leaf b's box (every query of block b is in
+    it): leaves[:nl] in tree order; returns nl."""
+    nlev = off.shape[0] - 1
+    node = off[0] + b
+    a0, a1, a2 = box[node, 0], box[node, 1], box[node, 2]
+    b0, b1, b2 = box[node, 3], box[node, 4], box[node, 5]
+    top = 0
+    for i in range(off[nlev] - off[nlev - 1] - 1, -1, -1):
+        stack[top, 0] = nlev - 1
+        stack[top, 1] = i
+        top += 1
+    nl = 0
+    while top > 0:
+        top -= 1
+        lv = stack[top, 0]
+        i = stack[top, 1]
+        nd = off[lv] + i
+        gx = max(max(box[nd, 0] - b0, a0 - box[nd, 3]), 0.0)
+        gy = max(max(box[nd, 1] - b1, a1 - box[nd, 4]), 0.0)
+        gz = max(max(box[nd, 2] - b2, a2 - box[nd, 5]), 0.0)
+        if (gx * gx + gy * gy + gz * gz) * _SLACK > R2:
+            continue
+        if lv == 0:
+            leaves[nl] = i
+            nl += 1
         else:
-            lo = mid
-    return min(hi, r2)
+            c0 = i * _FAN
+            for ch in range(min(c0 + _FAN, off[lv] - off[lv - 1]) - 1, c0 - 1, -1):
+                stack[top, 0] = lv - 1
+                stack[top, 1] = ch
+                top += 1
+    return nl
+
+
+@_inline
+def _scan(qx, qy, qz, X, box, off0, leaves, nl, K, tq, a, iv):
+    """:func:`_search` over a block's leaf list instead of the tree (same contract)."""
+    n = X.shape[1]
+    cap = a.shape[0]
+    c = 0
+    full = tq < np.inf  # a finite bound needs no early selection, only a full buffer
+    for t in range(nl):
+        i = leaves[t]
+        if _box_d2(box, off0 + i, qx, qy, qz) * _SLACK > tq:
+            continue
+        if c + _LEAF > cap:
+            tq = _select(a, iv, c, K)
+            c = K
+            full = True
+        for j in range(i * _LEAF, min(i * _LEAF + _LEAF, n)):
+            dx = qx - X[0, j]
+            dy = qy - X[1, j]
+            dz = qz - X[2, j]
+            d = (dx * dx + dy * dy) + dz * dz  # FLANN's L2_Simple, float32
+            a[c] = d
+            iv[c] = j
+            c += d < tq
+        if c >= K and not full:
+            tq = _select(a, iv, c, K)
+            c = K
+            full = True
+    if c > K:
+        _select(a, iv, c, K)
+    return c
+
+
+@_inline
+def _kth(a, K):
+    t = np.float32(0)
+    for j in range(K):
+        t = max(t, a[j])
+    return t
 
 
 @_jit
 def _buffers(off, K):
     m = 4 * K + _LEAF
-    return (np.empty(m, np.float32), np.empty(m, np.int64), np.empty(m, np.int64),
-            np.empty(m, np.float32),
+    return (np.empty(m, np.float32), np.empty(m, np.int64),
             np.empty(((off.shape[0] + 1) * _FAN, 2), np.int64),
-            np.empty((off.shape[0] + 1) * _FAN, np.float64))
+            np.empty((off.shape[0] + 1) * _FAN, np.float64),
+            np.empty(off[1] - off[0], np.int64))
+
+
+@_inline
+def _query(s, X, box, off, K, r2, R2, t1, nl, a, iv, stack, stack_d, leaves):
+    """The K nearest below r2 of query s of a block: a[:c] (K smallest first), iv; returns c.
+
+    The block's leaves within sqrt(R2) of its box are ``leaves[:nl]`` (R2 a guess from the
+    previous block: 0 for none), ``t1 <= R2`` a tighter guess for this query (from the
+    previous query). A scan of them with a bound is exhaustive below it, so it is exact when
+    it finds K, or when the bound is r2 itself: first with t1, then with R2, then the query
+    is searched in the whole tree with r2.
+    """
+    if R2 > 0:
+        if t1 < R2:
+            tq = np.float32(t1)
+            c = _scan(X[0, s], X[1, s], X[2, s], X, box, off[0], leaves, nl, K, tq, a, iv)
+            if c >= K:
+                return c
+        tq = np.float32(R2)
+        c = _scan(X[0, s], X[1, s], X[2, s], X, box, off[0], leaves, nl, K, tq, a, iv)
+        if c >= K or not tq < r2:
+            return c
+    return _search(X[0, s], X[1, s], X[2, s], X, box, off, K, r2, a, iv, stack, stack_d)
 
 
 @_jit
 def mean_distances(b0, b1, X, box, off, K, mean):
     """PCL's mean distance of each query to its K - 1 nearest others (float32, exact)."""
-    a, iv, prev, tmp, stack, stack_d = _buffers(off, K)
+    a, iv, stack, stack_d, leaves = _buffers(off, K)
     n = X.shape[1]
     k = K - 1
     delta = (2.0 * k + 8.0) * 2.0**-53  # order of the double sum: < 2 (k - 1) ulp, + rounding
     inf = np.float32(np.inf)
-    c = 0
-    for s in range(b0 * _LEAF, min(b1 * _LEAF, n)):
-        tq = _bound(X, s, prev, c, K, tmp, inf)
-        c = _search(X[0, s], X[1, s], X[2, s], X, box, off, K, tq, a, iv, stack, stack_d)
-        prev[:c] = iv[:c]  # the next point's bound comes from these candidates
-        total = 0.0
-        for j in range(K):
-            total += np.sqrt(np.float64(a[j]))
-        mu = total / k
-        f = np.float32(mu)
-        if np.float32(mu * (1 - delta)) != f or np.float32(mu * (1 + delta)) != f:
-            srt = np.sort(a[:K])  # near a float32 boundary: PCL's order, j = 1..k
+    g = 0.0
+    for b in range(b0, b1):
+        s0 = b * _LEAF
+        nl = _block_leaves(b, box, off, g, leaves, stack) if g > 0 else 0
+        gmax = 0.0
+        t1 = g
+        for s in range(s0, min(s0 + _LEAF, n)):
+            _query(s, X, box, off, K, inf, g, t1, nl, a, iv, stack, stack_d, leaves)
+            kth = np.float64(_kth(a, K))
+            gmax = max(gmax, kth)
+            t1 = kth * _GROW1
             total = 0.0
-            for j in range(1, K):
-                total += np.sqrt(np.float64(srt[j]))
-            f = np.float32(total / k)
-        mean[s] = f
+            for j in range(K):
+                total += np.sqrt(np.float64(a[j]))
+            mu = total / k
+            f = np.float32(mu)
+            if np.float32(mu * (1 - delta)) != f or np.float32(mu * (1 + delta)) != f:
+                srt = np.sort(a[:K])  # near a float32 boundary: PCL's order, j = 1..k
+                total = 0.0
+                for j in range(1, K):
+                    total += np.sqrt(np.float64(srt[j]))
+                f = np.float32(total / k)
+            mean[s] = f
+        g = gmax * _GROW
 
 
 @_inline
@@ -262,41 +338,48 @@ def normals(b0, b1, X, box, off, K, r2, P, out):
 
     ``P`` holds the sorted points in double (the covariance's), ``out`` (n, 3) the normals.
     """
-    a, iv, prev, tmp, stack, stack_d = _buffers(off, K)
+    a, iv, stack, stack_d, leaves = _buffers(off, K)
     n = X.shape[1]
-    c = 0
-    for s in range(b0 * _LEAF, min(b1 * _LEAF, n)):
-        tq = _bound(X, s, prev, c, K, tmp, r2)
-        c = _search(X[0, s], X[1, s], X[2, s], X, box, off, K, tq, a, iv, stack, stack_d)
-        prev[:c] = iv[:c]
-        c = min(c, K)
-        if c < 3:
-            out[s, 0] = 0.0
-            out[s, 1] = 0.0
-            out[s, 2] = 1.0
-            continue
-        mx = my = mz = 0.0
-        for t in range(c):
-            j = iv[t]
-            mx += P[0, j]
-            my += P[1, j]
-            mz += P[2, j]
-        mx /= c
-        my /= c
-        mz /= c
-        sxx = sxy = sxz = syy = syz = szz = 0.0
-        for t in range(c):
-            j = iv[t]
-            x = P[0, j] - mx
-            y = P[1, j] - my
-            z = P[2, j] - mz
-            sxx += x * x
-            sxy += x * y
-            sxz += x * z
-            syy += y * y
-            syz += y * z
-            szz += z * z
-        nx, ny, nz = _smallest_eigenvector(sxx, sxy, sxz, syy, syz, szz)
-        out[s, 0] = nx
-        out[s, 1] = ny
-        out[s, 2] = nz
+    g = 0.0
+    for b in range(b0, b1):
+        s0 = b * _LEAF
+        nl = _block_leaves(b, box, off, g, leaves, stack) if g > 0 else 0
+        gmax = 0.0
+        t1 = g
+        for s in range(s0, min(s0 + _LEAF, n)):
+            c = _query(s, X, box, off, K, r2, g, t1, nl, a, iv, stack, stack_d, leaves)
+            kth = np.float64(_kth(a, K)) if c >= K else np.float64(r2)
+            gmax = max(gmax, kth)
+            t1 = kth * _GROW1
+            c = min(c, K)
+            if c < 3:
+                out[s, 0] = 0.0
+                out[s, 1] = 0.0
+                out[s, 2] = 1.0
+                continue
+            mx = my = mz = 0.0
+            for t in range(c):
+                j = iv[t]
+                mx += P[0, j]
+                my += P[1, j]
+                mz += P[2, j]
+            mx /= c
+            my /= c
+            mz /= c
+            sxx = sxy = sxz = syy = syz = szz = 0.0
+            for t in range(c):
+                j = iv[t]
+                x = P[0, j] - mx
+                y = P[1, j] - my
+                z = P[2, j] - mz
+                sxx += x * x
+                sxy += x * y
+                sxz += x * z
+                syy += y * y
+                syz += y * z
+                szz += z * z
+            nx, ny, nz = _smallest_eigenvector(sxx, sxy, sxz, syy, syz, szz)
+            out[s, 0] = nx
+            out[s, 1] = ny
+            out[s, 2] = nz
+        g = min(gmax * _GROW, np.float64(r2))

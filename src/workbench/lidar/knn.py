@@ -7,13 +7,16 @@ neighbours within a radius). Both are done here by *blocks*, compiled with numba
 * The points are sorted along a Morton curve (a 2**21 grid over their bounding cube); runs
   of ``_LEAF`` consecutive points are the leaves, each with its tight box, and boxes of
   ``_FAN`` consecutive nodes make each level above, up to at most ``_FAN`` roots.
-* A leaf is also a *block* of queries: its points share one depth-first, nearest-first
-  traversal of that tree. A node is skipped when its box is farther from the block's box
-  than the largest current bound of the block's queries, a leaf's points are skipped for a
-  query when the leaf's box is farther than that query's bound.
-* Each query keeps its candidate squared distances below its bound in a buffer of
-  ``4 k``; when it is full, a quickselect keeps the k smallest and the bound becomes the
-  k-th. The search is exhaustive within the bounds, so the k smallest values are exact.
+* A leaf is also a *block* of 16 queries. The block guesses a squared radius ``g``: 1.25**2
+  times the largest k-th squared distance of the previous block (Morton neighbours have
+  about the same density). One traversal lists the leaves whose boxes lie within ``g`` of
+  the block's box; each query then *scans* that list with the bound ``t1`` (1.1**2 times
+  the previous query's k-th), then, if it found fewer than k, with ``g``, then, if still
+  fewer, searches the whole tree (nearest node first, bound infinite or the radius).
+* A scan or search keeps the candidate squared distances below its bound (branch-free)
+  in a buffer of ``4 k``; when it is full, a quickselect (branch-free partition) keeps the
+  k smallest and the bound becomes the k-th. It is exhaustive below its bound, so when it
+  finds k candidates their k smallest are the exact k nearest, whatever the guess was.
 * Distances are FLANN's float32 ``(dx*dx + dy*dy) + dz*dz`` (PCL's, and pykdtree's, bit for
   bit; numba keeps IEEE order and does not fuse). The boxes prune with a 1e-6 relative
   slack, so float32 rounding never drops a point that belongs.
@@ -27,29 +30,46 @@ values are sorted and summed in PCL's order. The result is therefore bit for bit
 sorted k-NN's (pykdtree's, PCL's).
 
 For normals the at most ``max_nn`` nearest within ``radius`` (strictly closer, FLANN's
-radius search) give the covariance (two passes in double) whose smallest eigenvector is
+radius search; a scan bounded by the radius itself is the answer whatever it finds) give
+the covariance (two passes in double) whose smallest eigenvector is
 the normal: the trigonometric eigenvalues of the symmetric 3 x 3 matrix and the largest
 cross product of two rows of ``A - lambda I``. Fewer than 3 neighbours, or a zero
 covariance, give (0, 0, 1), as Open3D's ``estimate_normals`` does.
 
-Blocks are dealt out to ``min(affinity, OMP_NUM_THREADS, 4)`` threads in chunks (the
-kernels release the GIL). The first call of a process compiles the kernels (cached on disk
-by numba, about a second when the cache is cold).
+Chunks of 64 leaves are dealt out to ``min(affinity, OMP_NUM_THREADS, 4)`` threads (the
+kernels release the GIL; the pool is kept), each chunk starting its guesses afresh, so a
+result does not depend on the threads or on the other clouds of a call. numba compiles
+the kernels once per machine (about 15 s; cached on disk beside this module, about 1 s
+to load in a new process).
+
+Measured on the 2-core machine (medians of repeated runs in one process, see
+``workbench bench lidar --open3d`` and ``workbench bench tabletop``): KITTI 000000
+(115 k points, mean_k 50) ~150 ms against ~320 ms for Open3D 0.20's
+``remove_statistical_outlier`` and ~430 ms for pykdtree's k-NN alone; the 307 k points of a
+640 x 480 tabletop frame (mean_k 25) ~260 ms against ~450 ms. What did not pay: one
+traversal per query from the roots with a bound from the previous query's candidates
+(2x slower on the tabletop: the per-query traversals cost more than the distances),
+blocks sharing one traversal with a bound per query (their bound needs the block's
+diagonal, 3 x the k-th radius on the tabletop), leaves of 8, 12 or 32 points, fan-outs of
+4, a branchy Hoare quickselect (the comparisons are unpredictable) and sorting the k
+values for PCL's summation order (the certified unsorted sum needs no sort).
 """
 
 from __future__ import annotations
 
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-__all__ = ["knn_mean_distances", "knn_normals", "morton_order"]
+__all__ = ["knn_mean_distances", "knn_normals", "knn_normals_many", "morton_order"]
 
 _LEAF = 16  # points per leaf, and queries per block
 _FAN = 8  # children per node above the leaves
 _MORTON_BITS = 21
-_CHUNKS_PER_THREAD = 8  # blocks are dealt out in this many chunks per thread
+_CHUNK_LEAVES = 64  # leaves per chunk of work (a thread's unit)
+_THREADS_MIN_POINTS = 1024  # smaller clouds run on the calling thread
 
 
 def _spread_lut() -> np.ndarray:
@@ -103,8 +123,10 @@ class _Tree:
     def __init__(self, points: np.ndarray):
         p32 = np.asarray(points, dtype=np.float32)
         X = np.ascontiguousarray(p32.T)
-        self.perm = np.argsort(_morton(X), kind="stable")
-        self.X = np.ascontiguousarray(X[:, self.perm])
+        self.perm = np.argsort(_morton(X))  # equal codes in any order: results do not depend
+        self.X = np.empty_like(X)
+        for axis in range(3):
+            np.take(X[axis], self.perm, out=self.X[axis])
         n = self.X.shape[1]
         self.n = n
         starts = np.arange(0, n, _LEAF)
@@ -124,21 +146,44 @@ class _Tree:
         self.nleaf = sizes[0]
 
 
-def _run(tree: _Tree, kernel, *args) -> None:
-    """Run ``kernel(b0, b1, ...)`` over the tree's blocks, in chunks on the threads."""
-    nthreads = _threads()
-    nb = tree.nleaf
-    nchunks = max(1, min(nb, nthreads * _CHUNKS_PER_THREAD))
-    edges = np.linspace(0, nb, nchunks + 1).astype(np.int64)
-    work = [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
-    common = (tree.X, tree.box, tree.off)
+def _run(jobs: list) -> None:
+    """Run ``kernel(b0, b1, X, box, off, *args)`` for each (tree, kernel, args) of ``jobs``.
+
+    Every tree's leaves are cut into chunks of ``_CHUNK_LEAVES``, dealt out to the threads
+    largest first, so that several small clouds share the threads as one large cloud does.
+    A chunk starts its guesses afresh: a cloud's result depends neither on the threads nor
+    on the other clouds of the call (bit for bit).
+    """
+    work = []
+    for tree, kernel, args in jobs:
+        common = (tree.X, tree.box, tree.off, *args)
+        work += [(kernel, a, min(a + _CHUNK_LEAVES, tree.nleaf), common)
+                 for a in range(0, tree.nleaf, _CHUNK_LEAVES)]
+    total = sum(tree.n for tree, _, _ in jobs)
+    nthreads = _threads() if total >= _THREADS_MIN_POINTS else 1
     if nthreads == 1 or len(work) == 1:
-        for a, b in work:
-            kernel(a, b, *common, *args)
+        for kernel, a, b, common in work:
+            kernel(a, b, *common)
         return
-    with ThreadPoolExecutor(nthreads) as pool:
-        for job in [pool.submit(kernel, a, b, *common, *args) for a, b in work]:
-            job.result()
+    pool = _pool(nthreads)
+    work.sort(key=lambda w: w[1] - w[2])  # the largest chunks first
+    for job in [pool.submit(kernel, a, b, *common) for kernel, a, b, common in work]:
+        job.result()
+
+
+_POOL: dict = {}
+_POOL_LOCK = threading.Lock()
+
+
+def _pool(nthreads: int) -> ThreadPoolExecutor:
+    """A thread pool kept for the process (starting one costs as much as a small cloud's
+    normals); a new one after a fork, whose child has none of the parent's threads."""
+    key = (os.getpid(), nthreads)
+    with _POOL_LOCK:
+        if _POOL.get("key") != key:
+            _POOL["key"] = key
+            _POOL["pool"] = ThreadPoolExecutor(nthreads, thread_name_prefix="workbench-knn")
+        return _POOL["pool"]
 
 
 def knn_mean_distances(p32: np.ndarray, k: int) -> np.ndarray:
@@ -154,7 +199,7 @@ def knn_mean_distances(p32: np.ndarray, k: int) -> np.ndarray:
 
     tree = _Tree(p32)
     mean = np.empty(n, np.float32)
-    _run(tree, kern.mean_distances, k + 1, mean)
+    _run([(tree, kern.mean_distances, (k + 1, mean))])
     out = np.empty(n, np.float32)
     out[tree.perm] = mean
     return out
@@ -166,17 +211,30 @@ def knn_normals(points: np.ndarray, radius: float, max_nn: int) -> np.ndarray:
     The point itself is one of the neighbours; fewer than 3 neighbours or a zero covariance
     give (0, 0, 1).
     """
-    n = len(points)
-    out = np.empty((n, 3), np.float64)
-    if n == 0:
-        return out
+    return knn_normals_many([points], radius, max_nn)[0]
+
+
+def knn_normals_many(clouds: list, radius: float, max_nn: int) -> list:
+    """:func:`knn_normals` of each (N_i, 3) cloud, the clouds sharing the threads."""
     from . import _knn_kernels as kern
 
-    pts = np.asarray(points, dtype=np.float64)
-    tree = _Tree(pts)
-    P = np.ascontiguousarray(pts[tree.perm].T)
-    nrm = np.empty((n, 3), np.float64)
     r2 = np.float32(np.float64(radius) ** 2)
-    _run(tree, kern.normals, int(max_nn), r2, P, nrm)
-    out[tree.perm] = nrm
-    return out
+    outs, jobs, done = [], [], []
+    for points in clouds:
+        pts = np.asarray(points, dtype=np.float64)
+        if len(pts) == 0:
+            outs.append(np.empty((0, 3), np.float64))
+            continue
+        tree = _Tree(pts)
+        P = np.ascontiguousarray(pts[tree.perm].T)
+        nrm = np.empty((len(pts), 3), np.float64)
+        jobs.append((tree, kern.normals, (int(max_nn), r2, P, nrm)))
+        done.append((len(outs), tree.perm, nrm))
+        outs.append(None)
+    if jobs:
+        _run(jobs)
+    for i, perm, nrm in done:
+        out = np.empty_like(nrm)
+        out[perm] = nrm
+        outs[i] = out
+    return outs

@@ -22,7 +22,9 @@ from .features import (
     compute_color_histograms,
     compute_normal_histograms,
     estimate_normals,
+    estimate_normals_many,
     extract_features,
+    extract_features_many,
     rgb_to_hsv,
 )
 from .model import (
@@ -73,7 +75,9 @@ __all__ = [
     "compute_color_histograms",
     "compute_normal_histograms",
     "estimate_normals",
+    "estimate_normals_many",
     "extract_features",
+    "extract_features_many",
     "feature_settings",
     "load_model",
     "pick_answer_yaml",

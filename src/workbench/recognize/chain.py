@@ -79,7 +79,8 @@ class TabletopParams(NodeParams):
     bins: int = param(32, min=2, max=256, step=1,
                       help="Histogram bins per channel and per normal component.")
     normal_radius: float = param(0.015, unit="m", min=0.0, exclusive_min=True, step=0.001,
-                                 help="Search radius of the Open3D normal estimation.")
+                                 help="Search radius of the normal estimation "
+                                      "(Open3D's hybrid search).")
 
     @classmethod
     def _cross_checks(cls, values) -> list[Issue]:

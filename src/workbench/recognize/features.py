@@ -9,8 +9,11 @@ As the RoboND seed's ``features.py`` defines them:
   bins over ``(-1, 1)`` each, concatenated and divided by their sum.
 
 The feature vector is the two concatenated (``6 * bins`` values, 192 with 32 bins).
-Normals come from Open3D (``estimate_normals`` with a hybrid radius search), oriented
-towards the sensor (the cloud's viewpoint), as PCL's ``NormalEstimation`` orients them.
+Normals are Open3D's ``estimate_normals`` with a hybrid radius search (the at most
+``max_nn`` nearest within the radius, the smallest eigenvector of their covariance),
+computed by the workbench's compiled k-NN (:func:`workbench.lidar.knn.knn_normals`, the same
+normals within float rounding in less time), oriented towards the sensor (the cloud's
+viewpoint), as PCL's ``NormalEstimation`` orients them.
 """
 
 from __future__ import annotations
@@ -26,7 +29,9 @@ __all__ = [
     "compute_color_histograms",
     "compute_normal_histograms",
     "estimate_normals",
+    "estimate_normals_many",
     "extract_features",
+    "extract_features_many",
     "rgb_to_hsv",
 ]
 
@@ -164,7 +169,11 @@ def estimate_normals(
     max_nn: int = 30,
     viewpoint: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Unit normals by Open3D (hybrid radius / k search), oriented towards ``viewpoint``.
+    """Unit normals as Open3D's hybrid search (radius, at most k) gives them, facing ``viewpoint``.
+
+    Each point's at most ``max_nn`` nearest points (itself included) strictly within
+    ``radius`` give the covariance whose smallest eigenvector is the normal; fewer than 3
+    give (0, 0, 1), as in Open3D's ``estimate_normals``.
 
     Parameters
     ----------
@@ -180,22 +189,41 @@ def estimate_normals(
     Returns
     -------
     (N, 3) ndarray of float64
+        NaN for a point with a non-finite coordinate (which is nobody's neighbour).
     """
-    import open3d as o3d  # heavy import, only when features are computed
+    return estimate_normals_many([points], radius, max_nn=max_nn, viewpoint=viewpoint)[0]
 
-    pts = check_points(points)
-    if len(pts) == 0:
-        return np.zeros((0, 3))
+
+def estimate_normals_many(
+    point_sets: list,
+    radius: float,
+    *,
+    max_nn: int = 30,
+    viewpoint: np.ndarray | None = None,
+) -> list:
+    """:func:`estimate_normals` of several clouds at once (they share the threads).
+
+    Returns a list of (N_i, 3) float64 arrays, one per cloud.
+    """
+    from ..lidar.knn import knn_normals_many
+
     if not radius > 0:
         raise TabletopError(f"normal_radius: expected > 0 m, got {radius!r}")
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts.astype(np.float64)))
-    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=float(radius),
-                                                             max_nn=int(max_nn)))
-    normals = np.asarray(pc.normals).copy()
+    if int(max_nn) < 1:
+        raise TabletopError(f"max_nn: expected >= 1 neighbours, got {max_nn!r}")
     vp = np.zeros(3) if viewpoint is None else np.asarray(viewpoint, dtype=np.float64)
-    flip = np.einsum("ij,ij->i", normals, vp - pts) < 0
-    normals[flip] *= -1.0
-    return normals
+    sets = [check_points(p) for p in point_sets]
+    finite = [np.isfinite(p).all(axis=1) for p in sets]
+    found = knn_normals_many([p[f] for p, f in zip(sets, finite, strict=True)], float(radius),
+                             int(max_nn))
+    out = []
+    for pts, f, nrm in zip(sets, finite, found, strict=True):
+        normals = np.full((len(pts), 3), np.nan)
+        flip = np.einsum("ij,ij->i", nrm, vp - pts[f]) < 0
+        nrm[flip] *= -1.0
+        normals[f] = nrm
+        out.append(normals)
+    return out
 
 
 def extract_features(
@@ -215,7 +243,7 @@ def extract_features(
     using_hsv, bins :
         As in :func:`compute_color_histograms`.
     normal_radius : float
-        Open3D normal search radius, metres.
+        Normal search radius, metres (Open3D's hybrid search, at most 30 neighbours).
     viewpoint : (3,) array_like, optional
         Sensor position for orienting normals (default: the cloud's viewpoint tx, ty, tz).
 
@@ -223,7 +251,34 @@ def extract_features(
     -------
     (6 * bins,) ndarray of float64
     """
-    vp = cloud.viewpoint[:3] if viewpoint is None else viewpoint
-    chist = compute_color_histograms(cloud, using_hsv=using_hsv, bins=bins)
-    normals = estimate_normals(cloud.points, normal_radius, viewpoint=vp)
-    return np.concatenate([chist, compute_normal_histograms(normals, bins=bins)])
+    return extract_features_many([cloud], using_hsv=using_hsv, bins=bins,
+                                 normal_radius=normal_radius, viewpoint=viewpoint)[0]
+
+
+def extract_features_many(
+    clouds: list,
+    *,
+    using_hsv: bool = True,
+    bins: int = 32,
+    normal_radius: float = 0.015,
+    viewpoint: np.ndarray | None = None,
+) -> np.ndarray:
+    """:func:`extract_features` of several object clouds: a (len(clouds), 6 * bins) array.
+
+    The normals of all the clouds are estimated in one call (the clouds share the threads);
+    each cloud's normals face its own viewpoint unless ``viewpoint`` is given.
+    """
+    by_vp: dict = {}  # clouds grouped by their viewpoint, one normals call per group
+    for i, cloud in enumerate(clouds):
+        vp = cloud.viewpoint[:3] if viewpoint is None else viewpoint
+        by_vp.setdefault(tuple(np.asarray(vp, dtype=np.float64).tolist()), []).append(i)
+    normals = [None] * len(clouds)
+    for vp, idx in by_vp.items():
+        found = estimate_normals_many([clouds[i].points for i in idx], normal_radius,
+                                      viewpoint=np.array(vp))
+        for i, nrm in zip(idx, found, strict=True):
+            normals[i] = nrm
+    rows = [np.concatenate([compute_color_histograms(c, using_hsv=using_hsv, bins=bins),
+                            compute_normal_histograms(n, bins=bins)])
+            for c, n in zip(clouds, normals, strict=True)]
+    return np.array(rows).reshape(len(clouds), 6 * int(bins))

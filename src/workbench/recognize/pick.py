@@ -33,7 +33,7 @@ from ..io.atomic import atomic_write_text
 from ..io.yamlfile import load_yaml
 from ..types import Box3D, Cloud
 from .chain import TabletopError, TabletopParams, TabletopSegmentation, segment_tabletop
-from .features import extract_features
+from .features import extract_features_many
 from .model import TabletopModel
 
 __all__ = [
@@ -139,7 +139,7 @@ def recognize_objects(
     seg = segment_tabletop(cloud, p)
     settings = _feature_settings(model, p)
     clouds = seg.cluster_clouds()
-    feats = np.array([extract_features(c, **settings) for c in clouds]).reshape(len(clouds), -1)
+    feats = extract_features_many(clouds, **settings)  # the clouds' normals share the threads
     labels, scores = model.predict(feats) if clouds else ([], np.zeros(0))
     dense = seg.dense_clusters(min_height) if dense_centroid else [()] * len(clouds)
     objects = []
