@@ -192,3 +192,22 @@ def test_any_chunking_equals_plain(shared_file, monkeypatch, chunks):
 def test_kernel_rejects_k_out_of_range():
     with pytest.raises(ValueError, match="k must be in"):
         knn.knn_mean_distances(np.zeros((5, 3), np.float32), 5)
+
+
+def test_leaves_are_octree_cells_of_at_most_32_points():
+    # the leaves partition the sorted points; a leaf of distinct codes is one cell of the
+    # Morton grid (its codes share every bit above the cell's level); duplicates are cut
+    rng = np.random.default_rng(5)
+    pts = _duplicates(rng, 8000).astype(np.float32)
+    tree = knn._Tree(pts)
+    ls = tree.ls
+    assert ls[0] == 0 and ls[-1] == len(pts) and (np.diff(ls) >= 1).all()
+    assert np.diff(ls).max() <= knn._LEAF
+    code = knn._morton(np.ascontiguousarray(pts.T))[tree.perm]
+    repeated = 0
+    for a, b in zip(ls[:-1], ls[1:], strict=True):
+        x = int(code[a] ^ code[b - 1])
+        level = x.bit_length()  # the cell: codes equal above this bit
+        assert all(int(c) >> level == int(code[a]) >> level for c in code[a:b])
+        repeated += x == 0
+    assert repeated > 0  # some leaves are runs of one repeated point

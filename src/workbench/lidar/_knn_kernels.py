@@ -1,6 +1,6 @@
 """The numba kernels of :mod:`workbench.lidar.knn` (imported on first use: numba compiles).
 
-Every kernel takes a range of blocks ``[b0, b1)`` and the tree ``X, box, off`` of
+Every kernel takes a range of leaves ``[b0, b1)`` and the tree ``X, box, off, ls`` of
 :class:`workbench.lidar.knn._Tree` and writes its results in place; none holds the GIL.
 """
 
@@ -73,14 +73,13 @@ def _select(a, iv, n, k):
 
 
 @_inline
-def _search(qx, qy, qz, X, box, off, K, tq, a, iv, stack, stack_d):
+def _search(qx, qy, qz, X, box, off, ls, K, tq, a, iv, stack, stack_d):
     """Candidates below tq of (qx, qy, qz): squared distances a[:c], points iv[:c]; returns c.
 
     When c >= K, a[:K] are the K smallest squared distances below tq (in no order); fewer
     only when fewer points lie below tq. Exhaustive within the bound, nearest node first;
     ``a`` holds up to 4 K candidates between selections.
     """
-    n = X.shape[1]
     cap = a.shape[0]
     nlev = off.shape[0] - 1
     c = 0
@@ -102,7 +101,7 @@ def _search(qx, qy, qz, X, box, off, K, tq, a, iv, stack, stack_d):
                 tq = _select(a, iv, c, K)
                 c = K
                 full = True
-            for j in range(i * _LEAF, min(i * _LEAF + _LEAF, n)):
+            for j in range(ls[i], ls[i + 1]):
                 dx = qx - X[0, j]
                 dy = qy - X[1, j]
                 dz = qz - X[2, j]
@@ -175,9 +174,8 @@ def _block_leaves(b, box, off, R2, leaves, stack):
 
 
 @_inline
-def _scan(qx, qy, qz, X, box, off0, leaves, nl, K, tq, a, iv):
+def _scan(qx, qy, qz, X, box, off0, ls, leaves, nl, K, tq, a, iv):
     """:func:`_search` over a block's leaf list instead of the tree (same contract)."""
-    n = X.shape[1]
     cap = a.shape[0]
     c = 0
     full = tq < np.inf  # a finite bound needs no early selection, only a full buffer
@@ -189,7 +187,7 @@ def _scan(qx, qy, qz, X, box, off0, leaves, nl, K, tq, a, iv):
             tq = _select(a, iv, c, K)
             c = K
             full = True
-        for j in range(i * _LEAF, min(i * _LEAF + _LEAF, n)):
+        for j in range(ls[i], ls[i + 1]):
             dx = qx - X[0, j]
             dy = qy - X[1, j]
             dz = qz - X[2, j]
@@ -224,7 +222,7 @@ def _buffers(off, K):
 
 
 @_inline
-def _query(s, X, box, off, K, r2, R2, t1, nl, a, iv, stack, stack_d, leaves):
+def _query(s, X, box, off, ls, K, r2, R2, t1, nl, a, iv, stack, stack_d, leaves):
     """The K nearest below r2 of query s of a block: a[:c] (K smallest first), iv; returns c.
 
     The block's leaves within sqrt(R2) of its box are ``leaves[:nl]`` (R2 a guess from the
@@ -236,32 +234,31 @@ def _query(s, X, box, off, K, r2, R2, t1, nl, a, iv, stack, stack_d, leaves):
     if R2 > 0:
         if t1 < R2:
             tq = np.float32(t1)
-            c = _scan(X[0, s], X[1, s], X[2, s], X, box, off[0], leaves, nl, K, tq, a, iv)
+            c = _scan(X[0, s], X[1, s], X[2, s], X, box, off[0], ls, leaves, nl, K, tq, a, iv)
             if c >= K:
                 return c
         tq = np.float32(R2)
-        c = _scan(X[0, s], X[1, s], X[2, s], X, box, off[0], leaves, nl, K, tq, a, iv)
+        c = _scan(X[0, s], X[1, s], X[2, s], X, box, off[0], ls, leaves, nl, K, tq, a, iv)
         if c >= K or not tq < r2:
             return c
-    return _search(X[0, s], X[1, s], X[2, s], X, box, off, K, r2, a, iv, stack, stack_d)
+    return _search(X[0, s], X[1, s], X[2, s], X, box, off, ls, K, r2, a, iv, stack, stack_d)
 
 
 @_jit
-def mean_distances(b0, b1, X, box, off, K, mean):
+def mean_distances(b0, b1, X, box, off, ls, K, mean):
     """PCL's mean distance of each query to its K - 1 nearest others (float32, exact)."""
     a, iv, stack, stack_d, leaves = _buffers(off, K)
-    n = X.shape[1]
     k = K - 1
     delta = (2.0 * k + 8.0) * 2.0**-53  # order of the double sum: < 2 (k - 1) ulp, + rounding
     inf = np.float32(np.inf)
     g = 0.0
     for b in range(b0, b1):
-        s0 = b * _LEAF
+        s0 = ls[b]
         nl = _block_leaves(b, box, off, g, leaves, stack) if g > 0 else 0
         gmax = 0.0
         t1 = g
-        for s in range(s0, min(s0 + _LEAF, n)):
-            _query(s, X, box, off, K, inf, g, t1, nl, a, iv, stack, stack_d, leaves)
+        for s in range(s0, ls[b + 1]):
+            _query(s, X, box, off, ls, K, inf, g, t1, nl, a, iv, stack, stack_d, leaves)
             kth = np.float64(_kth(a, K))
             gmax = max(gmax, kth)
             t1 = kth * _GROW1
@@ -333,21 +330,20 @@ def _smallest_eigenvector(a, b, c, d, e, f):
 
 
 @_jit
-def normals(b0, b1, X, box, off, K, r2, P, out):
+def normals(b0, b1, X, box, off, ls, K, r2, P, out):
     """Normal of each query from its at most K nearest (itself included) closer than sqrt(r2).
 
     ``P`` holds the sorted points in double (the covariance's), ``out`` (n, 3) the normals.
     """
     a, iv, stack, stack_d, leaves = _buffers(off, K)
-    n = X.shape[1]
     g = 0.0
     for b in range(b0, b1):
-        s0 = b * _LEAF
+        s0 = ls[b]
         nl = _block_leaves(b, box, off, g, leaves, stack) if g > 0 else 0
         gmax = 0.0
         t1 = g
-        for s in range(s0, min(s0 + _LEAF, n)):
-            c = _query(s, X, box, off, K, r2, g, t1, nl, a, iv, stack, stack_d, leaves)
+        for s in range(s0, ls[b + 1]):
+            c = _query(s, X, box, off, ls, K, r2, g, t1, nl, a, iv, stack, stack_d, leaves)
             kth = np.float64(_kth(a, K)) if c >= K else np.float64(r2)
             gmax = max(gmax, kth)
             t1 = kth * _GROW1

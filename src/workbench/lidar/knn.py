@@ -4,10 +4,11 @@ Two stages ask every point of a cloud for its nearest neighbours: the statistica
 filter (``mean_k`` 50 on a 120 k-point LiDAR frame) and normal estimation (at most 30
 neighbours within a radius). Both are done here by *blocks*, compiled with numba:
 
-* The points are sorted along a Morton curve (a 2**21 grid over their bounding cube); runs
-  of ``_LEAF`` consecutive points are the leaves, each with its tight box, and boxes of
-  ``_FAN`` consecutive nodes make each level above, up to at most ``_FAN`` roots.
-* A leaf is also a *block* of 16 queries. The block guesses a squared radius ``g``: 1.25**2
+* The points are sorted along a Morton curve (a 2**21 grid over their bounding cube); the
+  leaves are the largest octree cells of that grid holding at most ``_LEAF`` (32) points
+  (equal codes cut every 32), each with its tight box, and boxes of ``_FAN`` consecutive
+  nodes make each level above, up to at most ``_FAN`` roots.
+* A leaf is also a *block* of queries. The block guesses a squared radius ``g``: 1.25**2
   times the largest k-th squared distance of the previous block (Morton neighbours have
   about the same density). One traversal lists the leaves whose boxes lie within ``g`` of
   the block's box; each query then *scans* that list with the bound ``t1`` (1.1**2 times
@@ -44,14 +45,16 @@ to load in a new process).
 
 Measured on the 2-core machine (medians of repeated runs in one process, see
 ``workbench bench lidar --open3d`` and ``workbench bench tabletop``): KITTI 000000
-(115 k points, mean_k 50) ~150 ms against ~320 ms for Open3D 0.20's
+(115 k points, mean_k 50) ~135 ms against ~320 ms for Open3D 0.20's
 ``remove_statistical_outlier`` and ~430 ms for pykdtree's k-NN alone; the 307 k points of a
-640 x 480 tabletop frame (mean_k 25) ~260 ms against ~450 ms. What did not pay: one
+640 x 480 tabletop frame (mean_k 25) ~200 ms against ~450 ms. Octree-cell leaves of at
+most 32 points took 25 % less time than runs of 16 consecutive points (whose boxes span
+the curve's jumps) on the tabletop, 8 % on KITTI. What did not pay: one
 traversal per query from the roots with a bound from the previous query's candidates
 (2x slower on the tabletop: the per-query traversals cost more than the distances),
 blocks sharing one traversal with a bound per query (their bound needs the block's
-diagonal, 3 x the k-th radius on the tabletop), leaves of 8, 12 or 32 points, fan-outs of
-4, a branchy Hoare quickselect (the comparisons are unpredictable) and sorting the k
+diagonal, 3 x the k-th radius on the tabletop), leaves of at most 12, 16, 48 or 64 points,
+fan-outs of 4, a branchy Hoare quickselect (the comparisons are unpredictable) and sorting the k
 values for PCL's summation order (the certified unsorted sum needs no sort).
 """
 
@@ -65,7 +68,7 @@ import numpy as np
 
 __all__ = ["knn_mean_distances", "knn_normals", "knn_normals_many", "morton_order"]
 
-_LEAF = 16  # points per leaf, and queries per block
+_LEAF = 32  # points per leaf at most (and queries per block)
 _FAN = 8  # children per node above the leaves
 _MORTON_BITS = 21
 _CHUNK_LEAVES = 64  # leaves per chunk of work (a thread's unit)
@@ -117,19 +120,53 @@ def _threads() -> int:
     return max(1, min(cpus, 4))
 
 
+def _bit_length(x: np.ndarray) -> np.ndarray:
+    hi = (x >> np.uint64(32)).astype(np.float64)  # both halves exact in float64
+    lo = (x & np.uint64(0xFFFFFFFF)).astype(np.float64)
+    return np.where(hi > 0, 32 + np.frexp(hi)[1], np.frexp(lo)[1])
+
+
+def _leaf_starts(cs: np.ndarray, leaf: int) -> np.ndarray:
+    """First point of each leaf of sorted Morton codes ``cs``: the largest octree cells of at
+    most ``leaf`` points (a range is split at its highest differing bit), and runs of equal
+    codes (duplicates) cut every ``leaf`` points."""
+    n = len(cs)
+    s = np.array([0], np.int64)
+    e = np.array([n], np.int64)
+    out = []
+    while len(s):
+        x = cs[s] ^ cs[e - 1]
+        split = ((e - s) > leaf) & (x != 0)
+        done_s, done_e = s[~split], e[~split]
+        out.append(done_s)
+        for a, b in zip(done_s[done_e - done_s > leaf], done_e[done_e - done_s > leaf],
+                        strict=True):
+            out.append(np.arange(a + leaf, b, leaf))
+        s, e = s[split], e[split]
+        if not len(s):
+            break
+        t = (_bit_length(x[split]) - 1).astype(np.uint64)
+        mid = np.searchsorted(cs, (cs[e - 1] >> t) << t).astype(np.int64)
+        s, e = np.concatenate([s, mid]), np.concatenate([mid, e])
+    return np.sort(np.concatenate(out))
+
+
 class _Tree:
-    """Morton-sorted float32 points (SoA), leaves of ``_LEAF`` and levels of ``_FAN`` boxes."""
+    """Morton-sorted float32 points (SoA), leaves of at most ``_LEAF`` (octree cells), levels
+    of ``_FAN`` boxes above them; ``ls`` the leaves' first points (and n)."""
 
     def __init__(self, points: np.ndarray):
         p32 = np.asarray(points, dtype=np.float32)
         X = np.ascontiguousarray(p32.T)
-        self.perm = np.argsort(_morton(X))  # equal codes in any order: results do not depend
+        code = _morton(X)
+        self.perm = np.argsort(code)  # equal codes in any order: results do not depend
         self.X = np.empty_like(X)
         for axis in range(3):
             np.take(X[axis], self.perm, out=self.X[axis])
         n = self.X.shape[1]
         self.n = n
-        starts = np.arange(0, n, _LEAF)
+        starts = _leaf_starts(code[self.perm], _LEAF)
+        self.ls = np.append(starts, n).astype(np.int64)
         los = [np.minimum.reduceat(self.X, starts, axis=1)]
         his = [np.maximum.reduceat(self.X, starts, axis=1)]
         while los[-1].shape[1] > _FAN:
@@ -147,7 +184,7 @@ class _Tree:
 
 
 def _run(jobs: list) -> None:
-    """Run ``kernel(b0, b1, X, box, off, *args)`` for each (tree, kernel, args) of ``jobs``.
+    """Run ``kernel(b0, b1, X, box, off, ls, *args)`` for each (tree, kernel, args) of ``jobs``.
 
     Every tree's leaves are cut into chunks of ``_CHUNK_LEAVES``, dealt out to the threads
     largest first, so that several small clouds share the threads as one large cloud does.
@@ -156,7 +193,7 @@ def _run(jobs: list) -> None:
     """
     work = []
     for tree, kernel, args in jobs:
-        common = (tree.X, tree.box, tree.off, *args)
+        common = (tree.X, tree.box, tree.off, tree.ls, *args)
         work += [(kernel, a, min(a + _CHUNK_LEAVES, tree.nleaf), common)
                  for a in range(0, tree.nleaf, _CHUNK_LEAVES)]
     total = sum(tree.n for tree, _, _ in jobs)
