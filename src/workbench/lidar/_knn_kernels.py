@@ -379,3 +379,50 @@ def normals(b0, b1, X, box, off, ls, K, r2, P, out):
             out[s, 1] = ny
             out[s, 2] = nz
         g = min(gmax * _GROW, np.float64(r2))
+
+
+@_jit
+def leaf_starts(cs, leaf):
+    """First point of each leaf of the sorted Morton codes ``cs``: the largest octree cells of
+    at most ``leaf`` points. A range of more than ``leaf`` points is split at its highest differing bit, depth first
+    and left first, so the starts come out sorted; equal codes are cut every ``leaf``."""
+    n = cs.shape[0]
+    out = np.empty(n + 1, np.int64)
+    m = 0
+    stack = np.empty((256, 2), np.int64)
+    stack[0, 0] = 0
+    stack[0, 1] = n
+    top = 1
+    one = np.uint64(1)
+    while top > 0:
+        top -= 1
+        s = stack[top, 0]
+        e = stack[top, 1]
+        if e - s <= leaf:
+            out[m] = s
+            m += 1
+            continue
+        x = cs[s] ^ cs[e - 1]
+        if x == 0:
+            for a in range(s, e, leaf):
+                out[m] = a
+                m += 1
+            continue
+        t = np.uint64(0)
+        while (x >> (t + one)) != 0:
+            t += one
+        bound = (cs[e - 1] >> t) << t  # the first code with bit t set
+        lo = s
+        hi = e - 1
+        while lo < hi:  # first index in [s, e) whose code >= bound
+            mid = (lo + hi) >> 1
+            if cs[mid] < bound:
+                lo = mid + 1
+            else:
+                hi = mid
+        stack[top, 0] = lo
+        stack[top, 1] = e
+        stack[top + 1, 0] = s
+        stack[top + 1, 1] = lo
+        top += 2
+    return out[:m]

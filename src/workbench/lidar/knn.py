@@ -120,37 +120,6 @@ def _threads() -> int:
     return max(1, min(cpus, 4))
 
 
-def _bit_length(x: np.ndarray) -> np.ndarray:
-    hi = (x >> np.uint64(32)).astype(np.float64)  # both halves exact in float64
-    lo = (x & np.uint64(0xFFFFFFFF)).astype(np.float64)
-    return np.where(hi > 0, 32 + np.frexp(hi)[1], np.frexp(lo)[1])
-
-
-def _leaf_starts(cs: np.ndarray, leaf: int) -> np.ndarray:
-    """First point of each leaf of sorted Morton codes ``cs``: the largest octree cells of at
-    most ``leaf`` points (a range is split at its highest differing bit), and runs of equal
-    codes (duplicates) cut every ``leaf`` points."""
-    n = len(cs)
-    s = np.array([0], np.int64)
-    e = np.array([n], np.int64)
-    out = []
-    while len(s):
-        x = cs[s] ^ cs[e - 1]
-        split = ((e - s) > leaf) & (x != 0)
-        done_s, done_e = s[~split], e[~split]
-        out.append(done_s)
-        for a, b in zip(done_s[done_e - done_s > leaf], done_e[done_e - done_s > leaf],
-                        strict=True):
-            out.append(np.arange(a + leaf, b, leaf))
-        s, e = s[split], e[split]
-        if not len(s):
-            break
-        t = (_bit_length(x[split]) - 1).astype(np.uint64)
-        mid = np.searchsorted(cs, (cs[e - 1] >> t) << t).astype(np.int64)
-        s, e = np.concatenate([s, mid]), np.concatenate([mid, e])
-    return np.sort(np.concatenate(out))
-
-
 class _Tree:
     """Morton-sorted float32 points (SoA), leaves of at most ``_LEAF`` (octree cells), levels
     of ``_FAN`` boxes above them; ``ls`` the leaves' first points (and n)."""
@@ -165,7 +134,9 @@ class _Tree:
             np.take(X[axis], self.perm, out=self.X[axis])
         n = self.X.shape[1]
         self.n = n
-        starts = _leaf_starts(code[self.perm], _LEAF)
+        from . import _knn_kernels as kern
+
+        starts = kern.leaf_starts(code[self.perm], _LEAF)
         self.ls = np.append(starts, n).astype(np.int64)
         los = [np.minimum.reduceat(self.X, starts, axis=1)]
         his = [np.maximum.reduceat(self.X, starts, axis=1)]
