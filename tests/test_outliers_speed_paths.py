@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from workbench.io.kitti import read_kitti_velodyne
-from workbench.lidar import knn, outliers
+from workbench.lidar import _knn_kernels, knn, outliers
 from workbench.lidar.outliers import mean_neighbour_distances, statistical_outlier_removal
 
 KITTI = ["000000", "000001", "000002"]
@@ -202,7 +202,7 @@ def test_leaves_are_octree_cells_of_at_most_32_points():
     tree = knn._Tree(pts)
     ls = tree.ls
     assert ls[0] == 0 and ls[-1] == len(pts) and (np.diff(ls) >= 1).all()
-    assert np.diff(ls).max() <= knn._LEAF
+    assert np.diff(ls).max() <= _knn_kernels._LEAF
     code = knn._morton(np.ascontiguousarray(pts.T))[tree.perm]
     repeated = 0
     for a, b in zip(ls[:-1], ls[1:], strict=True):

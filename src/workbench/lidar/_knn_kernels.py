@@ -9,7 +9,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from .knn import _FAN, _LEAF
+_LEAF = 32  # points per leaf at most (and queries per block)
+_FAN = 8  # children per node above the leaves
 
 _jit = nb.njit(nogil=True, cache=True, error_model="numpy")
 _inline = nb.njit(nogil=True, cache=True, error_model="numpy", inline="always")

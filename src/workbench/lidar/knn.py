@@ -68,8 +68,6 @@ import numpy as np
 
 __all__ = ["knn_mean_distances", "knn_normals", "knn_normals_many", "morton_order"]
 
-_LEAF = 32  # points per leaf at most (and queries per block)
-_FAN = 8  # children per node above the leaves
 _MORTON_BITS = 21
 _CHUNK_LEAVES = 64  # leaves per chunk of work (a thread's unit)
 _THREADS_MIN_POINTS = 1024  # smaller clouds run on the calling thread
@@ -134,14 +132,14 @@ class _Tree:
             np.take(X[axis], self.perm, out=self.X[axis])
         n = self.X.shape[1]
         self.n = n
-        from . import _knn_kernels as kern
+        from . import _knn_kernels as kern  # numba: imported (and compiled) on first use
 
-        starts = kern.leaf_starts(code[self.perm], _LEAF)
+        starts = kern.leaf_starts(code[self.perm], kern._LEAF)
         self.ls = np.append(starts, n).astype(np.int64)
         los = [np.minimum.reduceat(self.X, starts, axis=1)]
         his = [np.maximum.reduceat(self.X, starts, axis=1)]
-        while los[-1].shape[1] > _FAN:
-            idx = np.arange(0, los[-1].shape[1], _FAN)
+        while los[-1].shape[1] > kern._FAN:
+            idx = np.arange(0, los[-1].shape[1], kern._FAN)
             los.append(np.minimum.reduceat(los[-1], idx, axis=1))
             his.append(np.maximum.reduceat(his[-1], idx, axis=1))
         sizes = [a.shape[1] for a in los]
