@@ -35,7 +35,7 @@ import time
 import numpy as np
 from tqdm.auto import tqdm
 
-from ._timing import _paired_median_ms
+from ._timing import _median_ms, _paired_median_ms
 
 __all__ = ["format_tabletop_table", "run_tabletop_bench"]
 
@@ -64,12 +64,11 @@ def _scene_stages(scene, model, params, repeat: int, bar: tqdm) -> dict:
     )
     from ..recognize import (
         cloud_rgb,
-        compute_color_histograms,
-        compute_normal_histograms,
         estimate_normals_many,
         extract_features_many,
         recognize_objects,
     )
+    from ..recognize.features import _histogram_rows
     from ..types import Cloud
 
     p = params
@@ -145,19 +144,9 @@ def _scene_stages(scene, model, params, repeat: int, bar: tqdm) -> dict:
                                                                        strict=True)] or [[]])
     out["normals"]["open3d_agree"] = float(np.mean(dots > np.cos(np.radians(1.0))))
 
-    def histograms():
-        return np.array([np.concatenate([
-            compute_color_histograms(cl, using_hsv=p.using_hsv, bins=p.bins),
-            compute_normal_histograms(n, bins=p.bins)]) for cl, n in zip(clouds, normals,
-                                                                         strict=True)])
-
-    t_hist = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        feats = histograms()
-        t_hist.append((time.perf_counter() - t0) * 1e3)
-        bar.update(2)
-    row("histograms", statistics.median(t_hist), None, len(clouds), None)
+    t_hist, feats = _median_ms(
+        lambda: _histogram_rows(clouds, normals, using_hsv=p.using_hsv, bins=p.bins), repeat, bar)
+    row("histograms", t_hist, None, len(clouds), None)
     settings = {"using_hsv": p.using_hsv, "bins": p.bins, "normal_radius": p.normal_radius}
     if not np.array_equal(feats, extract_features_many(clouds, **settings)):
         raise RuntimeError("internal error: the timed features are not recognize_objects' own")
@@ -218,7 +207,7 @@ def run_tabletop_bench(repeat: int = 5, *, seed: int = 0, views: int = 10,
     vs = {name: capture_views(name, views, seed=seed + 1000) for name in OBJECT_NAMES}
     X, y = training_features(vs, p)
     model, report = train_classifier(X, y, feature_settings=feature_settings(p))
-    per_scene = 16 * repeat  # 6 paired stages (2 runs each), histograms (2), classify, total
+    per_scene = 15 * repeat  # 6 paired stages (2 runs each), histograms, classify, total
     bar = tqdm(total=len(pick_lists) * per_scene, desc="bench tabletop", disable=not progress, leave=False)
     scenes = []
     for n in pick_lists:

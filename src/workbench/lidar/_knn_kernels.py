@@ -74,6 +74,24 @@ def _select(a, iv, n, k):
 
 
 @_inline
+def _leaf(qx, qy, qz, X, ls, i, tq, a, iv, c):
+    """Append leaf i's points below tq to the candidates a[:c] / iv[:c] (branch-free).
+
+    The selections around it stay in the callers: returning (c, tq, full) from one inlined
+    routine made numba's code 25 % slower.
+    """
+    for j in range(ls[i], ls[i + 1]):
+        dx = qx - X[0, j]
+        dy = qy - X[1, j]
+        dz = qz - X[2, j]
+        d = (dx * dx + dy * dy) + dz * dz  # FLANN's L2_Simple, float32
+        a[c] = d  # kept when below the bound
+        iv[c] = j
+        c += d < tq
+    return c
+
+
+@_inline
 def _search(qx, qy, qz, X, box, off, ls, K, tq, a, iv, stack, stack_d):
     """Candidates below tq of (qx, qy, qz): squared distances a[:c], points iv[:c]; returns c.
 
@@ -102,14 +120,7 @@ def _search(qx, qy, qz, X, box, off, ls, K, tq, a, iv, stack, stack_d):
                 tq = _select(a, iv, c, K)
                 c = K
                 full = True
-            for j in range(ls[i], ls[i + 1]):
-                dx = qx - X[0, j]
-                dy = qy - X[1, j]
-                dz = qz - X[2, j]
-                d = (dx * dx + dy * dy) + dz * dz  # FLANN's L2_Simple, float32
-                a[c] = d  # kept (branch-free) when below the bound
-                iv[c] = j
-                c += d < tq
+            c = _leaf(qx, qy, qz, X, ls, i, tq, a, iv, c)
             if c >= K and not full:
                 tq = _select(a, iv, c, K)
                 c = K
@@ -188,14 +199,7 @@ def _scan(qx, qy, qz, X, box, off0, ls, leaves, nl, K, tq, a, iv):
             tq = _select(a, iv, c, K)
             c = K
             full = True
-        for j in range(ls[i], ls[i + 1]):
-            dx = qx - X[0, j]
-            dy = qy - X[1, j]
-            dz = qz - X[2, j]
-            d = (dx * dx + dy * dy) + dz * dz  # FLANN's L2_Simple, float32
-            a[c] = d
-            iv[c] = j
-            c += d < tq
+        c = _leaf(qx, qy, qz, X, ls, i, tq, a, iv, c)
         if c >= K and not full:
             tq = _select(a, iv, c, K)
             c = K

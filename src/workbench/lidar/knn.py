@@ -66,7 +66,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-__all__ = ["knn_mean_distances", "knn_normals", "knn_normals_many", "morton_order"]
+__all__ = ["knn_mean_distances", "knn_normals", "knn_normals_many"]
 
 _MORTON_BITS = 21
 _CHUNK_LEAVES = 64  # leaves per chunk of work (a thread's unit)
@@ -99,12 +99,6 @@ def _morton(X: np.ndarray) -> np.ndarray:
     high <<= np.uint64(33)
     code |= high
     return code
-
-
-def morton_order(points: np.ndarray) -> np.ndarray:
-    """Indices sorting finite (N, 3) points along a Morton curve (stable for equal codes)."""
-    X = np.ascontiguousarray(np.asarray(points, dtype=np.float32).T)
-    return np.argsort(_morton(X), kind="stable")
 
 
 def _threads() -> int:

@@ -278,6 +278,11 @@ def extract_features_many(
                                       viewpoint=np.array(vp))
         for i, nrm in zip(idx, found, strict=True):
             normals[i] = nrm
+    return _histogram_rows(clouds, normals, using_hsv=using_hsv, bins=bins)
+
+
+def _histogram_rows(clouds: list, normals: list, *, using_hsv: bool, bins: int) -> np.ndarray:
+    """The features of clouds whose normals are known: colour then normal histograms, a row each."""
     rows = [np.concatenate([compute_color_histograms(c, using_hsv=using_hsv, bins=bins),
                             compute_normal_histograms(n, bins=bins)])
             for c, n in zip(clouds, normals, strict=True)]
